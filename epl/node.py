@@ -55,13 +55,20 @@ def open_node_transport(kind: str, node_id: int, iface: str | None,
                         cross_traffic: bool = False) -> Transport:
     """The node's POWERLINK port. The MN hears every PRes; a CN joins the PRes group only
     when it consumes cross traffic (``cross_traffic``): otherwise every other CN's PRes would
-    wake it for nothing, three times a cycle in this cell."""
+    wake it for nothing, three times a cycle in this cell. On raw Ethernet such a CN also gets
+    the kernel filter of :func:`epl.transport.raw.cn_slot_filter` (a bridge floods multicast
+    whatever a port joined)."""
     mn = node_id == 240
     groups = ALL_GROUPS if (mn or cross_traffic) else (Group.SOC, Group.SOA, Group.ASND)
     if kind == "raw":
         if not iface:
             raise click.UsageError("--transport raw needs --iface")
-        return open_transport("raw", ifname=iface, node_id=node_id, groups=groups)
+        from epl.transport.raw import SOC_ONLY_FILTER, cn_slot_filter
+        if mn or cross_traffic:
+            return open_transport("raw", ifname=iface, node_id=node_id, groups=groups)
+        return open_transport("raw", ifname=iface, node_id=node_id, groups=groups,
+                              kernel_filter=cn_slot_filter(node_id, soc=False),
+                              deferred_filter=SOC_ONLY_FILTER)
     if kind == "udp":
         # the senders' fan-out lists: who is in each group
         pres_members = tuple(members) if cross_traffic else (240,)

@@ -20,6 +20,7 @@ thread: the next batch is filtered with them. Writing LDSI_Preset_U8 writes all 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -39,6 +40,7 @@ from appliances.cn_camera.process_data import (
     STAMP,
     VALID,
 )
+from appliances.cn_camera.hotpixel import HotPixelMask
 from appliances.cn_camera.tracker import Tracker
 from appliances.common.bus import Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
@@ -96,8 +98,9 @@ class CameraApp:
         self.values = od.values  # the process image: the TPDO plan reads it directly
         self.clock_ns = clock_ns
         self.ldsi = Ldsi(P.ldsi_params(od), width, height)
-        tp = P.tracker_params(od)
-        self.tracker = Tracker(tp.window, tp.radius)
+        self.tracker = Tracker(params=P.tracker_params(od))
+        self.hot = HotPixelMask(width, height, int(self.values[(P.HOT_LEARN_INDEX, 0)]),
+                                int(self.values[(P.HOT_MIN_HZ_INDEX, 0)]))
         self.counters = AppCounters()
         #: the subscriber's stream counters (set by whoever subscribes; mirrored into 0x2030)
         self.bus_stats: StreamStats | None = None
@@ -110,6 +113,8 @@ class CameraApp:
         for index in P.TRACKER_INDEX.values():
             od.on_write(index, 0, self._on_tracker_write)
         od.on_write(P.VALID_TIMEOUT_INDEX, 0, self._on_timeout_write)
+        od.on_write(P.HOT_LEARN_INDEX, 0, self._on_hot_write)
+        od.on_write(P.HOT_MIN_HZ_INDEX, 0, self._on_hot_write)
 
     # -- zenoh side (any thread) ---------------------------------------------------------
     def on_message(self, msg: Message) -> None:
@@ -139,6 +144,12 @@ class CameraApp:
             self.tracker.set_params(P.tracker_params(self.od))
         except ValueError as exc:
             raise SdoAbortError(A.VALUE_RANGE_EXCEEDED, str(exc)) from None
+        self.counters.param_writes += 1
+
+    def _on_hot_write(self, index: int, sub: int, value: int) -> None:
+        self.hot.learn_ms = int(self.values[(P.HOT_LEARN_INDEX, 0)])
+        self.hot.min_hz = int(self.values[(P.HOT_MIN_HZ_INDEX, 0)])
+        self.hot.restart()  # learn again, with the new figures
         self.counters.param_writes += 1
 
     def _on_timeout_write(self, index: int, sub: int, value: int) -> None:
@@ -176,15 +187,19 @@ class CameraApp:
         c.events_in += len(events)
         v[K_IN] = c.events_in & _U32
         if v[K_ENABLE] and len(events):
-            out = self.ldsi.process(events)
+            out = self.ldsi.process(self.hot(events))
             c.events_out += len(out)
             v[K_OUT] = c.events_out & _U32
             pos = self.tracker.positions(out)
             if len(pos):
                 c.positions += len(pos)
                 last = pos[-1]
-                v[K_X] = int(last["x"]) * BALL_SCALE
-                v[K_Y] = int(last["y"]) * BALL_SCALE
+                if self.tracker.params.centroid:
+                    v[K_X] = round(float(last["cx"]) * BALL_SCALE)
+                    v[K_Y] = round(float(last["cy"]) * BALL_SCALE)
+                else:
+                    v[K_X] = int(last["x"]) * BALL_SCALE
+                    v[K_Y] = int(last["y"]) * BALL_SCALE
                 v[K_STAMP] = int(last["t"]) * 1000
         c.cost_ns[c.cost_n % COST_RING] = time.perf_counter_ns() - t0
         c.cost_n += 1
@@ -220,6 +235,7 @@ class CameraApp:
         v[P.STATUS_KEYS["InboxOverflow_U32"]] = c.overflow & _U32
         v[P.STATUS_KEYS["EventsOutside_U32"]] = self.ldsi.stats.outside & _U32
         v[P.STATUS_KEYS["Positions_U32"]] = c.positions & _U32
+        v[P.STATUS_KEYS["HotPixels_U32"]] = self.hot.masked & _U32
 
     def timed_tpdo(self, source: Callable[[], bytes]) -> Callable[[], bytes]:
         """Wrap the CN's TPDO source (the OD plan's pack) to record its cost per PReq."""
@@ -256,8 +272,9 @@ class CameraApp:
                 "pending": self.pending, "valid": int(self.values[K_VALID]),
                 "ball_px": [self.values[K_X] / BALL_SCALE, self.values[K_Y] / BALL_SCALE],
                 "ldsi": {n: getattr(self.ldsi.params, n) for n in P.LDSI_ORDER},
-                "tracker": {"window": self.tracker.params.window,
-                            "radius": self.tracker.params.radius},
+                "tracker": dataclasses.asdict(self.tracker.params),
+                "hot_pixels": {"learning": self.hot.learning, "masked": self.hot.hot_pixels,
+                               "dropped": self.hot.dropped},
                 "bus": None if self.bus_stats is None else {
                     "received": self.bus_stats.received, "gaps": self.bus_stats.gaps,
                     "malformed": self.bus_stats.malformed},

@@ -11,6 +11,10 @@ TRACKER_LIMITS), so the dictionary refuses an out-of-range write with the DS 301
     0x2020  Tracker_Window_U8       filtered events per position estimate
     0x2021  Tracker_Radius_U8       neighbourhood counted around each event, px (Chebyshev)
     0x2022  Ball_ValidTimeout_U32   µs: BallValid_U8 drops when the winning event is older
+    0x2023  Tracker_MinNeighbours_U8  fewest neighbours of a winner that makes a position
+    0x2024  Tracker_Centroid_U8     px: position = mean of the window's events this near the winner
+    0x2025  HotPixel_LearnMs_U16    ms the mask learns after start (a write learns again)
+    0x2026  HotPixel_MinHz_U16      Hz: a pixel firing this often while learning is masked
     0x2030  Cam_Status_REC (ro)     bus and filter counters, for SDO reads and the HMI
 
 Reading LDSI_Preset_U8 gives the preset last written; single-parameter writes after it make a
@@ -33,10 +37,19 @@ PRESET_NAMES: tuple[str, ...] = ("low", "medium", "high")
 LDSI_ORDER: tuple[str, ...] = ("ERCO", "ERCN", "ERNC", "TCE", "TNE", "MTR", "DERP", "DERC", "DL")
 LDSI_INDEX: Mapping[str, int] = MappingProxyType(
     {name: PRESET_INDEX + 1 + i for i, name in enumerate(LDSI_ORDER)})
-TRACKER_INDEX: Mapping[str, int] = MappingProxyType({"window": 0x2020, "radius": 0x2021})
+TRACKER_INDEX: Mapping[str, int] = MappingProxyType(
+    {"window": 0x2020, "radius": 0x2021, "min_neighbours": 0x2023, "centroid": 0x2024})
+TRACKER_NAMES: Mapping[str, str] = MappingProxyType(
+    {"window": "Window", "radius": "Radius", "min_neighbours": "MinNeighbours",
+     "centroid": "Centroid"})
+#: hot-pixel mask (appliances/cn_camera/hotpixel.py): learning time and rate limit
+HOT_LEARN_INDEX, HOT_MIN_HZ_INDEX = 0x2025, 0x2026
 VALID_TIMEOUT_INDEX = 0x2022
 #: default age limit of a valid position: 50 ms (a ball at 1.4 m/s moves ~20 px in it)
 VALID_TIMEOUT_US = 50_000
+#: the mask learns for 2 s and drops pixels above 10 Hz: the plant's hot pixels fire at 20-200 Hz,
+#: its shot noise at 0.2-1 Hz, and a rolling ball crosses a pixel in a few ms, a few events
+HOT_LEARN_MS, HOT_MIN_HZ = 2000, 10
 STATUS_INDEX = 0x2030
 #: Cam_Status_REC members: sub -> name (all UNSIGNED32, counting since start, wrapping)
 STATUS_SUBS: Mapping[int, str] = MappingProxyType({
@@ -48,6 +61,7 @@ STATUS_SUBS: Mapping[int, str] = MappingProxyType({
     6: "InboxOverflow_U32",  # samples dropped because the node thread fell behind
     7: "EventsOutside_U32",  # events with an address outside the sensor: dropped
     8: "Positions_U32",  # tracker windows completed (position estimates)
+    9: "HotPixels_U32",  # pixels the hot-pixel mask drops
 })
 STATUS_KEYS: Mapping[str, tuple[int, int]] = MappingProxyType(
     {name: (STATUS_INDEX, sub) for sub, name in STATUS_SUBS.items()})
@@ -82,8 +96,12 @@ def entries() -> list[Entry]:
                PRESET_NAMES.index(DEFAULT_PRESET), low=0, high=len(PRESET_NAMES) - 1)]
     out += [_param_var(LDSI_INDEX[n], f"LDSI_{n}", LDSI_LIMITS[n], getattr(medium, n))
             for n in LDSI_ORDER]
-    out += [_param_var(TRACKER_INDEX[n], f"Tracker_{n.capitalize()}", TRACKER_LIMITS[n], getattr(tracker, n))
-            for n in TRACKER_INDEX]
+    out += [_param_var(TRACKER_INDEX[n], f"Tracker_{TRACKER_NAMES[n]}", TRACKER_LIMITS[n],
+                       getattr(tracker, n)) for n in TRACKER_INDEX]
+    out.append(var(HOT_LEARN_INDEX, "HotPixel_LearnMs_U16", T.UNSIGNED16, Access.RW,
+                   HOT_LEARN_MS, low=0, high=60_000))
+    out.append(var(HOT_MIN_HZ_INDEX, "HotPixel_MinHz_U16", T.UNSIGNED16, Access.RW,
+                   HOT_MIN_HZ, low=1, high=10_000))
     out.append(var(VALID_TIMEOUT_INDEX, "Ball_ValidTimeout_U32", T.UNSIGNED32, Access.RW,
                    VALID_TIMEOUT_US, low=1, high=60_000_000))
     out.append(record(STATUS_INDEX, "Cam_Status_REC",

@@ -11,6 +11,15 @@ the ball position. Choices where the paper leaves one:
   latency can be measured from it end to end.
 - A partial window waits for the next batch; `set_params` with a new window size and `reset()`
   drop it.
+
+Two additions of ours, each with a value that turns it off and gives the paper's tracker:
+
+- `min_neighbours`: a window whose winner has fewer neighbours is no ball, only noise the filter
+  let through (a static ball makes no events at all), and gives no position (0: every window).
+- `centroid`: the position is the mean address of the window's events within this Chebyshev
+  distance of the winner (0: the winner's own address). The winner sits on an edge of the ball
+  (a moving disc fires at its leading and trailing edges), one radius (~6 px, ~19 mm on the
+  table) off its centre; the mean over both edges is within ~2 px of it (docs/bench_ldsi.md).
 """
 from __future__ import annotations
 
@@ -24,7 +33,9 @@ import numpy as np
 from appliances.cn_camera.ldsi import ParamLimit, as_events, check_limits, param, param_limits
 
 #: one row per completed window: the winner's time and address, and its neighbour count
-POSITION_DTYPE = np.dtype([("t", "<i8"), ("x", "<i2"), ("y", "<i2"), ("neighbours", "<i2")])
+#: (and the centroid cx, cy, in px, the position reported when `centroid` > 0)
+POSITION_DTYPE = np.dtype([("t", "<i8"), ("x", "<i2"), ("y", "<i2"), ("neighbours", "<i2"),
+                           ("cx", "<f4"), ("cy", "<f4")])
 
 
 @dataclass(frozen=True)
@@ -33,6 +44,9 @@ class TrackerParams:
 
     window: int = param(20, 2, 255, "filtered events per position estimate")
     radius: int = param(3, 0, 15, "neighbourhood counted around each event (Chebyshev)", "px")
+    min_neighbours: int = param(3, 0, 254, "fewest neighbours of a winner that gives a position")
+    centroid: int = param(12, 0, 63, "position = mean of the events this near the winner "
+                                     "(0: the winner's address)", "px")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -58,7 +72,7 @@ class Position:
 
 
 @numba.njit(cache=True)
-def _track(ev, bt, bx, by, fill, radius, out):
+def _track(ev, bt, bx, by, fill, radius, min_nb, centroid, out):
     """Append ev to the window buffer; write one winner per full window to out."""
     window = bt.shape[0]
     n_out = 0
@@ -79,20 +93,37 @@ def _track(ev, bt, bx, by, fill, radius, out):
             if count >= best:  # ">=": the latest wins a tie
                 best = count
                 winner = a
-        out[n_out].t = bt[winner]
-        out[n_out].x = bx[winner]
-        out[n_out].y = by[winner]
-        out[n_out].neighbours = best
-        n_out += 1
         fill = 0
+        if best < min_nb:
+            continue
+        wx, wy = bx[winner], by[winner]
+        sx = 0.0
+        sy = 0.0
+        k = 0
+        for b in range(window):
+            if abs(bx[b] - wx) <= centroid and abs(by[b] - wy) <= centroid:
+                sx += bx[b]
+                sy += by[b]
+                k += 1
+        out[n_out].t = bt[winner]
+        out[n_out].x = wx
+        out[n_out].y = wy
+        out[n_out].neighbours = best
+        out[n_out].cx = sx / k
+        out[n_out].cy = sy / k
+        n_out += 1
     return fill, n_out
 
 
 class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
-    def __init__(self, window: int = 20, radius: int = 3) -> None:
-        self._params = TrackerParams(window=window, radius=radius)
+    def __init__(self, window: int = 20, radius: int = 3, min_neighbours: int = 0,
+                 centroid: int = 0, *, params: TrackerParams | None = None) -> None:
+        """By its arguments, the paper's tracker (no gate, the winner's address); the camera
+        node builds it from its dictionary (``params``), whose defaults add both."""
+        self._params = params or TrackerParams(window=window, radius=radius,
+                                               min_neighbours=min_neighbours, centroid=centroid)
         self._alloc()
 
     def _alloc(self) -> None:
@@ -129,8 +160,9 @@ class Tracker:
         """All positions (POSITION_DTYPE) of the windows this batch completes."""
         ev = as_events(filtered)
         out = np.empty((self._fill + ev.shape[0]) // self._params.window, dtype=POSITION_DTYPE)
+        p = self._params
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,
-                               self._params.radius, out)
+                               p.radius, p.min_neighbours, p.centroid, out)
         return out[:n]
 
     def update(self, filtered: np.ndarray) -> Optional[Position]:
@@ -140,3 +172,4 @@ class Tracker:
             return None
         last = pos[-1]
         return Position(int(last["x"]), int(last["y"]), int(last["t"]), int(last["neighbours"]))
+

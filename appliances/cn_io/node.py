@@ -277,7 +277,7 @@ class IoProgram:
         self.path = 0
         self.speed = 1
         self.seq: ValveSequencer | None = None
-        self._t_start = 0
+        self._t_start: int | None = None
         self._t_valid: int | None = None
         self.comm_ok = False
         self.manual = 0
@@ -310,10 +310,9 @@ class IoProgram:
 
     def _select(self, path: int, speed: int, now: int) -> None:
         self.path, self.speed = path, speed
-        self._t_start = now
+        self._t_start = None  # starts at the next scan with the valves supplied
         self.seq = ValveSequencer(pd.PATH_NAMES[path], pd.SPEED_NAMES[speed]) if path else None
         if path:
-            self.stats.path_starts += 1
             log.info("path %s at %s speed", pd.PATH_NAMES[path], pd.SPEED_NAMES[speed])
 
     def idle(self) -> None:
@@ -334,7 +333,18 @@ class IoProgram:
         if self.comm_ok:
             valves = self.manual
             if self.seq is not None:
-                valves |= self.seq.step((now - self._t_start) * 1e-9)
+                # the sequence's clock runs while its valves have supply (relay closed): a
+                # path selected before the operator's reset, or cut by an E-stop, starts
+                # from its first step (its prelude) when the supply returns, as a PLC step
+                # chain does after an emergency stop, instead of resuming mid-path with the
+                # ball wherever the stop left it
+                if not self.chain.closed:
+                    self._t_start = None
+                elif self._t_start is None:
+                    self._t_start = now
+                    self.stats.path_starts += 1
+                else:
+                    valves |= self.seq.step((now - self._t_start) * 1e-9)
             word = pack_outputs(valves, self.light)
         else:
             word = pack_outputs(0, self.light)  # CiA 401 error mode: valves off, light kept

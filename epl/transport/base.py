@@ -153,7 +153,9 @@ class Pollable(ABC):
             else:
                 left = deadline - mono_ns()
                 if left <= 0:
-                    return None
+                    # a backend may queue frames that do not wake the select (a deferred
+                    # socket): they count as received by now
+                    return self._recv_nowait()
                 wait = left / 1e9
             if select.select((fd,), (), (), wait)[0]:
                 item = self._recv_nowait()

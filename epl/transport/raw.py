@@ -29,7 +29,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from epl.clock import now_ns
-from epl.constants import ETH_HEADER_LEN, ETH_MIN_FRAME, ETHERTYPE_EPL
+from epl.constants import ETH_HEADER_LEN, ETH_MIN_FRAME, ETHERTYPE_EPL, MessageType, NodeId
 from epl.transport.base import (
     ALL_GROUPS,
     MAX_FRAME,
@@ -88,11 +88,72 @@ SO_ATTACH_FILTER = 26
 ETH_P_ALL = 0x0003
 
 
-def _attach_epl_filter(sock: socket.socket) -> None:
-    code = b"".join(struct.pack("HBBI", *insn) for insn in _BPF_EPL)
+def _attach_filter(sock: socket.socket, insns: list[tuple[int, int, int, int]]) -> None:
+    code = b"".join(struct.pack("HBBI", *insn) for insn in insns)
     buf = ctypes.create_string_buffer(code)
-    prog = struct.pack("HL", len(_BPF_EPL), ctypes.addressof(buf))  # struct sock_fprog
+    prog = struct.pack("HL", len(insns), ctypes.addressof(buf))  # struct sock_fprog
     sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, prog)
+
+
+#: classic BPF: POWERLINK SoC frames only
+SOC_ONLY_FILTER = [(0x28, 0, 0, 12), (0x15, 0, 4, ETHERTYPE_EPL), (0x30, 0, 0, 14),
+                   (0x54, 0, 0, 0x7F), (0x15, 0, 1, int(MessageType.SOC)),
+                   (0x06, 0, 0, 0xFFFF), (0x06, 0, 0, 0)]
+
+
+def _attach_epl_filter(sock: socket.socket) -> None:
+    _attach_filter(sock, _BPF_EPL)
+
+
+# classic BPF opcodes used below
+_LDH_ABS, _LDB_ABS, _ALU_AND_K, _JEQ_K, _RET_K = 0x28, 0x30, 0x54, 0x15, 0x06
+_ACCEPT, _DROP = 0xFFFF, 0
+#: octets from the Ethernet header's start: POWERLINK's MessageType, Destination, and the SoA's
+#: RequestedServiceTarget (DS 301 §4.6.1.1: MType 0, Dst 1, Src 2; SoA: target at 7)
+_OFF_MTYPE, _OFF_DST, _OFF_SOA_TARGET = 14, 15, 21
+
+
+def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, int, int]]:
+    """The kernel-side receive filter of a CN that consumes no cross traffic.
+
+    What a POWERLINK NIC's frame filter does in hardware: the node wakes for the frames it acts
+    on, every SoC, its own PReq, an SoA that invites it, an ASnd to it or to all, and no other
+    (another CN's PRes, an SoA inviting someone else). On this 2-core host a wake-up costs
+    50-150 µs of a core, and without the filter a CN of this cell woke five times a cycle, not
+    two. Other message types pass, so the node still counts what it cannot use.
+
+    ``soc=False``: drop the SoC too, for a port that reads it from a deferred socket
+    (:data:`SOC_ONLY_FILTER`, the ``deferred_filter`` of :class:`RawTransport`).
+    """
+    n = node_id & 0xFF
+    mt = MessageType
+    # (label, code, k, jump-if-true label, jump-if-false label); None: the next instruction
+    prog: list[tuple[str | None, int, int, str | None, str | None]] = [
+        (None, _LDH_ABS, 12, None, None),
+        (None, _JEQ_K, ETHERTYPE_EPL, None, "drop"),
+        (None, _LDB_ABS, _OFF_MTYPE, None, None),
+        (None, _ALU_AND_K, 0x7F, None, None),
+        (None, _JEQ_K, mt.SOC, "accept" if soc else "drop", None),
+        (None, _JEQ_K, mt.PREQ, "accept", None),  # unicast: only ours reach the port
+        (None, _JEQ_K, mt.PRES, "drop", None),
+        (None, _JEQ_K, mt.SOA, None, "asnd"),
+        (None, _LDB_ABS, _OFF_SOA_TARGET, None, None),
+        (None, _JEQ_K, n, "accept", "drop"),
+        ("asnd", _JEQ_K, mt.ASND, None, "accept"),
+        (None, _LDB_ABS, _OFF_DST, None, None),
+        (None, _JEQ_K, n, "accept", None),
+        (None, _JEQ_K, NodeId.BROADCAST, "accept", "drop"),
+        ("accept", _RET_K, _ACCEPT, None, None),
+        ("drop", _RET_K, _DROP, None, None),
+    ]
+    where = {label: i for i, (label, *_rest) in enumerate(prog) if label}
+    out = []
+    for i, (_label, code, k, jt, jf) in enumerate(prog):
+        if code == _JEQ_K:
+            out.append((code, where[jt] - i - 1 if jt else 0, where[jf] - i - 1 if jf else 0, k))
+        else:
+            out.append((code, 0, 0, k))
+    return out
 
 
 def _packet_socket(ifname: str | None, rcvbuf: int, *, tap: bool = False) -> socket.socket:
@@ -135,7 +196,12 @@ class RawTransport(Transport):
     """One node's POWERLINK port on Ethernet interface `ifname` (needs CAP_NET_RAW).
 
     ``groups``: the multicast groups to join (default all four); ``macs``: node ID -> MAC for nodes
-    outside the scheme; ``learn``: bind unknown source MACs to the frame's Source node ID.
+    outside the scheme; ``learn``: bind unknown source MACs to the frame's Source node ID;
+    ``kernel_filter``: a classic BPF program (e.g. :func:`cn_slot_filter`) that drops, in the
+    kernel and without waking the node, the frames it would ignore; ``deferred_filter``: the
+    frames it accepts queue on a second socket that never wakes the node and is read first
+    whenever the node reads. A CN defers its SoC this way: it needs every SoC (loss of SoC,
+    the cycle's time) but acts only on its PReq, so one wake-up a cycle does instead of two.
     """
 
     name = "raw"
@@ -149,11 +215,22 @@ class RawTransport(Transport):
         macs: Mapping[int, bytes] | None = None,
         learn: bool = True,
         rcvbuf: int = DEFAULT_RCVBUF,
+        kernel_filter: list[tuple[int, int, int, int]] | None = None,
+        deferred_filter: list[tuple[int, int, int, int]] | None = None,
     ) -> None:
         super().__init__(node_id)
         self.ifname = ifname
         self._sock = _packet_socket(ifname, rcvbuf)
+        self._deferred: socket.socket | None = None
         try:
+            if kernel_filter:
+                _attach_filter(self._sock, kernel_filter)
+                _flush(self._sock)  # frames queued before the filter was attached
+            if deferred_filter:
+                self._deferred = _packet_socket(ifname, rcvbuf)
+                self._deferred.setsockopt(SOL_PACKET, PACKET_IGNORE_OUTGOING, 1)
+                _attach_filter(self._deferred, deferred_filter)
+                _flush(self._deferred)
             self._sock.setsockopt(SOL_PACKET, PACKET_IGNORE_OUTGOING, 1)
             self.mac: bytes = self._sock.getsockname()[4]
             ifindex = socket.if_nametoindex(ifname)
@@ -164,6 +241,8 @@ class RawTransport(Transport):
                     self._sock.setsockopt(SOL_PACKET, PACKET_ADD_MEMBERSHIP, mreq)
         except BaseException:
             self._sock.close()
+            if self._deferred is not None:
+                self._deferred.close()
             raise
         self._joined = frozenset(g.value for g in self.groups)
         self._learn = learn
@@ -219,10 +298,17 @@ class RawTransport(Transport):
         return True
 
     def _recv_nowait(self) -> Received | None:
+        if self._deferred is not None:
+            item = self._read(self._deferred)
+            if item is not None:
+                return item
+        return self._read(self._sock)
+
+    def _read(self, sock: socket.socket) -> Received | None:
         buf, counters = self._buf, self.counters
         while True:
             try:
-                n, ancdata, flags, addr = self._sock.recvmsg_into(self._bufs, ANC_SIZE)
+                n, ancdata, flags, addr = sock.recvmsg_into(self._bufs, ANC_SIZE)
             except (BlockingIOError, InterruptedError):
                 return None
             except OSError as exc:
@@ -264,6 +350,16 @@ class RawTransport(Transport):
     def _close(self) -> None:
         self._bufs.clear()
         self._sock.close()
+        if self._deferred is not None:
+            self._deferred.close()
+
+
+def _flush(sock: socket.socket) -> None:
+    while True:
+        try:
+            sock.recv(1)
+        except (BlockingIOError, InterruptedError):
+            return
 
 
 @dataclass(frozen=True, slots=True)

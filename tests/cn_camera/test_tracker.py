@@ -77,3 +77,23 @@ def test_set_params_and_limits():
     assert TRACKER_LIMITS["window"].min >= 2
     with pytest.raises(ValueError):
         Tracker(window=1)
+
+
+def test_a_window_of_noise_gives_no_position_under_the_neighbour_gate():
+    scatter = [(5 + 7 * i, 100 - 5 * i) for i in range(20)]  # no two within the radius
+    assert Tracker(window=20, radius=2).update(ev(scatter)) is not None  # the paper's tracker
+    assert Tracker(window=20, radius=2, min_neighbours=3).update(ev(scatter)) is None
+    cluster = [(40 + i % 3, 40 + i // 3 % 3) for i in range(20)]
+    pos = Tracker(window=20, radius=2, min_neighbours=3).update(ev(cluster))
+    assert pos is not None and pos.neighbours >= 3
+
+
+def test_the_centroid_puts_the_position_between_the_two_edges_of_the_ball():
+    # a moving disc fires at its leading (x = 50) and trailing (x = 60) edge; centre x = 55
+    edges = [(50, 40 + i % 4) for i in range(10)] + [(60, 40 + i % 4) for i in range(10)]
+    paper = Tracker(window=20, radius=3).positions(ev(edges))
+    mean = Tracker(window=20, radius=3, centroid=12).positions(ev(edges))
+    assert paper["x"][0] in (50, 60) and paper["cx"][0] in (50.0, 60.0)  # an edge
+    assert mean["cx"][0] == pytest.approx(55.0)
+    assert mean["cy"][0] == pytest.approx(np.mean([p[1] for p in edges]))
+    assert mean["x"][0] == paper["x"][0]  # the winner itself is unchanged

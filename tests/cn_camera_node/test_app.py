@@ -12,7 +12,8 @@ from appliances.cn_camera import process_data as pd
 from appliances.cn_camera.ldsi import LDSI_LIMITS, Ldsi
 from appliances.cn_camera.node import MAX_PENDING, CameraApp, warm_up
 from appliances.cn_camera.presets import PRESETS
-from appliances.cn_camera.tracker import TRACKER_LIMITS, Tracker
+from appliances.cn_camera.hotpixel import HotPixelMask
+from appliances.cn_camera.tracker import TRACKER_LIMITS, Tracker, TrackerParams
 from epl.constants import SdoAbortCode as A
 from epl.od import DataType, encode_value
 from epl.pdo import RxPdo, TxPdo
@@ -53,11 +54,11 @@ def sdo_write(od, index: int, sub: int, value: int) -> None:
 
 def reference(msgs, params=PRESETS["medium"]):
     """LDSI + tracker run independently over the same samples: (last position, in, out)."""
-    f, tr = Ldsi(params), Tracker()
+    f, tr, hot = Ldsi(params), Tracker(params=TrackerParams()), HotPixelMask(128, 128)
     last, n_in, n_out = None, 0, 0
     for m in msgs:
         ev = m["events"]
-        out = f.process(ev)
+        out = f.process(hot(ev))
         n_in, n_out = n_in + len(ev), n_out + len(out)
         pos = tr.positions(out)
         if len(pos):
@@ -76,7 +77,8 @@ def test_tpdo_carries_the_trackers_position(stream) -> None:
     assert not app.step()  # nothing new: the PRes need not be re-packed
     last, n_in, n_out = reference(msgs)
     x, y, stamp, valid = ball(app.od)
-    assert (x, y, stamp, valid) == (int(last["x"]), int(last["y"]), int(last["t"]) * 1000, 1)
+    assert (x, y, stamp, valid) == (round(float(last["cx"]) * 16) / 16,
+                                    round(float(last["cy"]) * 16) / 16, int(last["t"]) * 1000, 1)
     # and it is where the ball is (the tracker returns an edge pixel: within the radius + 2)
     truth = data.centre_at(np.array([stamp // 1000]))[0]
     assert np.hypot(x - truth[0], y - truth[1]) < 5.0 + 2.0

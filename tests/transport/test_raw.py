@@ -198,3 +198,56 @@ def test_segment_capture_sees_each_frame_once_with_its_port(segment):
     ]
     stamps = [s[2] for s in seen]
     assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("segment", [{"nodes": (240, 1, 2, 3)}], indirect=True)
+def test_a_cn_slot_filter_wakes_the_cn_only_for_its_own_frames(segment):
+    from epl.transport.raw import cn_slot_filter
+
+    mn, other = raw(segment, 240), raw(segment, 3)
+    cn = raw(segment, 2, kernel_filter=cn_slot_filter(2))
+
+    def soa(target: int) -> bytes:  # MType, Dst, Src, NMTStatus, flags1, flags2, SvcId, target
+        return bytes([0x05, 0xFF, 0xF0, 0xFD, 0, 0, 1, target, 0x20])
+
+    ours = [SOC, bytes([0x03, 0x02, 0xF0, 0xFD, 0, 0, 0, 0, 0, 0]), soa(2),
+            bytes([0x06, 0x02, 0xF0, 0x01]), bytes([0x06, 0xFF, 0xF0, 0x02])]
+    theirs = [bytes([0x03, 0x03, 0xF0, 0xFD]), soa(3), soa(0),
+              bytes([0x06, 0x03, 0xF0, 0x01]), bytes([0x06, 0xF0, 0x03, 0x01])]
+    other.send(bytes([0x04, 0xFF, 0x03, 0xFD]), Group.PRES)  # another CN's PRes: dropped
+    other.send(theirs[-1], 240)
+    for f in (ours[0], theirs[0], ours[1], theirs[1], ours[2], theirs[2], theirs[3], ours[3]):
+        mn.send(f, Group.SOC if f is SOC else (2 if f[1] == 2 else 3 if f[1] == 3 else Group.SOA))
+    mn.send(ours[4], Group.ASND)
+    got = []
+    while (rx := cn.recv(1.0)) is not None:
+        got.append(rx.frame.tobytes())
+    assert [g[:len(f)] for g, f in zip(got, ours)] == ours and len(got) == len(ours)
+    # the MN, unfiltered, heard the other CN's PRes and its ASnd
+    heard = []
+    while (rx := mn.recv(0.2)) is not None:
+        heard.append(rx.frame[0])
+    assert 0x04 in heard and 0x06 in heard
+
+
+@pytest.mark.parametrize("segment", [{"nodes": (240, 1)}], indirect=True)
+def test_a_deferred_soc_never_wakes_the_cn_but_is_read_first(segment):
+    import select
+
+    from epl.transport.raw import SOC_ONLY_FILTER, cn_slot_filter
+
+    mn = raw(segment, 240)
+    cn = raw(segment, 1, kernel_filter=cn_slot_filter(1, soc=False),
+             deferred_filter=SOC_ONLY_FILTER)
+    mn.send(SOC, Group.SOC)
+    assert select.select((cn.fileno(),), (), (), 0.3)[0] == []  # queued, but no wake-up
+    rx = cn.recv(0.05)  # a wait that ends reads the deferred queue once more
+    assert rx is not None and rx.frame.tobytes().startswith(SOC)
+    preq = bytes([0x03, 0x01, 0xF0, 0xFD])
+    mn.send(SOC, Group.SOC)
+    mn.send(preq, 1)
+    assert select.select((cn.fileno(),), (), (), 2.0)[0]  # the PReq wakes it
+    first, second = cn.recv(0).frame.tobytes(), cn.recv(0).frame.tobytes()
+    assert first.startswith(SOC) and second.startswith(preq)  # the cycle's order
+    assert cn.recv(0) is None
+    cn.close()

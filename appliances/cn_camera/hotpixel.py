@@ -1,0 +1,64 @@
+"""Hot-pixel mask in front of LDSI: learned once, then a per-event table lookup.
+
+LDSI passes a pixel that fires on its own often enough (its Dlayer unit reaches TCE, and its own
+Alayer unit gets ERCN from it), so a hot pixel (a defect firing at tens to hundreds of Hz) comes
+through every preset. The tracker then wins on it whenever the ball is still: its repeated events
+at one address are all each other's neighbours. Event cameras handle this before any filter:
+the sensor's hot-pixel list (libcaer's and dv's hot-pixel filters learn it with the scene at
+rest). This mask does the same on the node: for ``learn_ms`` after start it counts events per
+pixel and lets them through; then every pixel that fired at ``min_hz`` or more is dropped. It
+stays over an NMT reset of the node (a calibration, like stored parameters); writing
+HotPixel_LearnMs_U16 learns again.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class HotPixelMask:
+    """Learn hot pixels for ``learn_ms`` of event time, then drop their events."""
+
+    def __init__(self, width: int, height: int, learn_ms: int = 2000, min_hz: int = 10) -> None:
+        self.width, self.height = width, height
+        self.learn_ms, self.min_hz = int(learn_ms), int(min_hz)
+        self.restart()
+
+    def restart(self) -> None:
+        self._counts = np.zeros(self.width * self.height, np.int64)
+        self._hot = np.zeros(self.width * self.height, np.bool_)
+        self._t0: int | None = None  # µs, first event seen while learning
+        self.learning = self.learn_ms > 0
+        self.masked = 0  # hot pixels found
+        self.dropped = 0  # events dropped
+
+    def __call__(self, events: np.ndarray) -> np.ndarray:
+        """The events that are not from a hot pixel (all of them while learning)."""
+        if not len(events):
+            return events
+        x, y = events["x"].astype(np.int64), events["y"].astype(np.int64)
+        inside = (x >= 0) & (x < self.width) & (y >= 0) & (y < self.height)
+        idx = np.where(inside, y * self.width + x, 0)
+        if self.learning:
+            if self._t0 is None:
+                self._t0 = int(events["t"][0])
+            np.add.at(self._counts, idx[inside], 1)
+            if int(events["t"][-1]) - self._t0 >= self.learn_ms * 1000:
+                self._finish()
+            return events
+        keep = ~self._hot[idx] | ~inside  # LDSI counts and drops the outside ones itself
+        n = len(events) - int(keep.sum())
+        if n:
+            self.dropped += n
+            return events[keep]
+        return events
+
+    def _finish(self) -> None:
+        limit = self.min_hz * self.learn_ms / 1000.0
+        self._hot = self._counts >= max(1.0, limit)
+        self.masked = int(self._hot.sum())
+        self.learning = False
+
+    @property
+    def hot_pixels(self) -> list[tuple[int, int]]:
+        """(x, y) of every masked pixel."""
+        return [(int(i % self.width), int(i // self.width)) for i in np.flatnonzero(self._hot)]
