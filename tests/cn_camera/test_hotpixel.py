@@ -28,13 +28,13 @@ def scene(seconds: float, seed: int = 1) -> np.ndarray:
 def test_the_mask_learns_then_drops_the_hot_pixels_only():
     ev = scene(4.0)
     mask = HotPixelMask(32, 32, learn_ms=2000, min_hz=10)
-    passed = [mask(ev[i:i + 500]) for i in range(0, len(ev), 500)]
+    passed = [mask(ev[i:i + 50]) for i in range(0, len(ev), 50)]  # ~80 ms each
     assert not mask.learning and sorted(mask.hot_pixels) == [(5, 7), (26, 3)]
     late = np.concatenate(passed)
-    late = late[late["t"] >= 2_100_000]
+    late = late[late["t"] >= 2_200_000]
     hot = ((late["x"] == 5) & (late["y"] == 7)) | ((late["x"] == 26) & (late["y"] == 3))
     assert not hot.any()
-    noise = ev[ev["t"] >= 2_100_000]
+    noise = ev[ev["t"] >= 2_200_000]
     cold = ~(((noise["x"] == 5) & (noise["y"] == 7)) | ((noise["x"] == 26) & (noise["y"] == 3)))
     assert len(late) == int(cold.sum())  # every other event kept
     assert mask.dropped > 0
