@@ -114,6 +114,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
     if s.name == "plant":
         for ep in s.zenoh_listen:
             a += ["--listen", ep]
+        if opts.rt:
+            a.append("--rt")
         if opts.seed is not None:
             a += ["--seed", str(opts.seed)]
     if s.name == "mn_panel":

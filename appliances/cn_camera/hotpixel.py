@@ -6,13 +6,18 @@ through every preset. The tracker then wins on it whenever the ball is still: it
 at one address are all each other's neighbours. Event cameras handle this before any filter:
 the sensor's hot-pixel list (libcaer's and dv's hot-pixel filters learn it with the scene at
 rest). This mask does the same on the node: for ``learn_ms`` after start it counts events per
-pixel and lets them through; then every pixel that fired at ``min_hz`` or more is dropped. It
+pixel and lets them through; then every pixel that fired at ``min_hz`` or more, and alone
+(ISOLATION times its neighbours' mean), is dropped: the ball may be rolling while it learns. It
 stays over an NMT reset of the node (a calibration, like stored parameters); writing
 HotPixel_LearnMs_U16 learns again.
 """
 from __future__ import annotations
 
 import numpy as np
+
+
+#: a pixel is hot when it fired this many times more often than its 8 neighbours on average
+ISOLATION = 8.0
 
 
 class HotPixelMask:
@@ -53,8 +58,15 @@ class HotPixelMask:
         return events
 
     def _finish(self) -> None:
-        limit = self.min_hz * self.learn_ms / 1000.0
-        self._hot = self._counts >= max(1.0, limit)
+        limit = max(1.0, self.min_hz * self.learn_ms / 1000.0)
+        c = self._counts.reshape(self.height, self.width).astype(np.float64)
+        pad = np.pad(c, 1)
+        around = sum(pad[1 + dy:1 + dy + self.height, 1 + dx:1 + dx + self.width]
+                     for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx) / 8.0
+        # a hot pixel fires alone: a ball (even a slow one, whose edge makes many events per
+        # pixel) lights its neighbours as much as the pixel itself
+        hot = (c >= limit) & (c >= ISOLATION * (around + 1.0))
+        self._hot = hot.reshape(-1)
         self.masked = int(self._hot.sum())
         self.learning = False
 

@@ -19,6 +19,11 @@ from appliances.common import bus
 from appliances.common.cn_cli import endpoints as _endpoints  # noqa: E402
 
 
+#: the world must keep real time or every sensor stamp ages (a starved plant ran seconds
+#: behind in the whole cell under --rt nodes); a PReq still goes first (nodes: 80)
+RT_PRIORITY = 70
+
+
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--seed", type=int, default=0, show_default=True, help="makes the run repeatable")
 @click.option("--speed-factor", type=click.FloatRange(min=0.01, max=100.0), default=1.0,
@@ -33,14 +38,20 @@ from appliances.common.cn_cli import endpoints as _endpoints  # noqa: E402
               help="render and publish the frame camera")
 @click.option("--light/--no-light", default=True, show_default=True,
               help="table light state until the I/O node says otherwise")
+@click.option("--rt", is_flag=True,
+              help=f"SCHED_FIFO {RT_PRIORITY}: below the POWERLINK nodes, above everything else")
 def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
-         duration: float | None, frames: bool, light: bool) -> None:
+         duration: float | None, frames: bool, light: bool, rt: bool) -> None:
     """Run the plant: ball, valves, light, robot, event and frame cameras, on zenoh."""
     from appliances.plant.core import Plant, PlantConfig, warm_up
     from appliances.plant.process import PlantProcess
     from epl.clock import now_ns
 
     warm_up()
+    if rt:  # before zenoh starts its threads: they inherit the policy
+        from epl.rt import apply_realtime
+
+        click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
     session = bus.open_session(listen=listen, connect=connect)
     plant = Plant(seed=seed, config=PlantConfig(frames=frames, light_on=light), t0_ns=now_ns())
     proc = PlantProcess(plant, session)

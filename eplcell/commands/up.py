@@ -45,7 +45,9 @@ def _default_run_dir() -> str:
 @click.option("--capture", type=click.Path(dir_okay=False), default=None,
               help="write every frame of the segment to this pcap")
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
-@click.option("--rt", is_flag=True, help="SCHED_FIFO, mlockall, cpu_dma_latency in each node")
+@click.option("--rt/--no-rt", default=None,
+              help="SCHED_FIFO, mlockall, cpu_dma_latency in each node and the plant "
+                   "(default: on with --transport raw, i.e. as root)")
 @click.option("--quiet", is_flag=True, help="no live status line")
 @click.option("--appliances", default=DEFAULT_APPLIANCES, show_default=True,
               help="all, powerlink (MN + 3 CNs), or a comma list of appliance names")
@@ -56,13 +58,11 @@ def _default_run_dir() -> str:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
 def command(transport: str, duration: float | None, cycle_us: int, capture: str | None,
-            run_dir: str | None, rt: bool, quiet: bool, appliances: str, source: str | None,
+            run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
             report_path: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
-    opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
-                       speed=speed)
     why_not = can_use_netns()
     if transport == "auto":
         transport = "raw" if why_not is None else "udp"
@@ -70,6 +70,12 @@ def command(transport: str, duration: float | None, cycle_us: int, capture: str 
             click.echo(f"eplcell: {why_not}: using POWERLINK/UDP on loopback", err=True)
     elif transport == "raw" and why_not is not None:
         raise click.UsageError(f"--transport raw: {why_not}")
+    if rt is None:
+        # six processes on two cores: without SCHED_FIFO the MN skipped 31 % of its 1 ms
+        # cycles and dropped each CN ~1/s; with it, 0 drops (docs/BENCHMARKS.md, whole cell)
+        rt = transport == "raw"
+    opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
+                       speed=speed)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")

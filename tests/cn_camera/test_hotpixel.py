@@ -56,3 +56,27 @@ def test_learn_ms_zero_is_off():
     mask = HotPixelMask(32, 32, learn_ms=0)
     ev = scene(1.0)
     assert not mask.learning and len(mask(ev)) == len(ev)
+
+
+def test_a_slow_ball_while_learning_is_not_masked():
+    # a blob 5 px wide crossing slowly fires many events per pixel, like a hot pixel does,
+    # but its neighbours fire as much: it must stay visible
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0, 2e6, 20000)).astype(np.int64)
+    cx = 5 + t / 2e6 * 20  # 10 px/s
+    ev = np.zeros(len(t), EVENT_DTYPE)
+    ev["t"] = t
+    ev["x"] = np.clip(np.round(cx + rng.uniform(-2.5, 2.5, len(t))), 0, 31).astype(np.int16)
+    ev["y"] = np.clip(np.round(16 + rng.uniform(-2.5, 2.5, len(t))), 0, 31).astype(np.int16)
+    hot = np.zeros(300, EVENT_DTYPE)
+    hot["t"] = np.linspace(0, 2e6, 300).astype(np.int64)
+    hot["x"], hot["y"] = 2, 30
+    both = np.concatenate([ev, hot])
+    both = both[np.argsort(both["t"], kind="stable")]
+    mask = HotPixelMask(32, 32, learn_ms=2000, min_hz=10)
+    mask(both[:-1])
+    mask(both[-1:].copy())
+    late = both[-1:].copy()
+    late["t"] += 3_000_000
+    mask(late)
+    assert mask.hot_pixels == [(2, 30)]
