@@ -109,6 +109,13 @@ class MnBinding:
         self._rpdo_seen: dict[int, int] = {}
         #: set by the application: called once per cycle after the RPDOs are in the OD
         self.on_process_data: list = []
+        #: run the process-data step right after this CN's PRes, inside the cycle, instead of
+        #: after the cycle: the PReqs that follow in the same cycle then carry what the
+        #: application made of it. The panel sets the camera node here, so a ball position
+        #: reaches the drive one cycle sooner (the drive's PReq follows the camera's PRes).
+        self.process_after: int | None = None
+        self._done_in_cycle = False
+        mn.after_slot.append(self._after_slot)
 
     def _configure(self, node: int) -> Future:
         """Write the cycle length to the CN (§7.4.2.2.1, the CN's configuration)."""
@@ -119,8 +126,19 @@ class MnBinding:
         if what.startswith("lost"):
             self.sdo.close(node)
 
+    def _after_slot(self, node: int) -> None:
+        if node == self.process_after:
+            self._process_data(self.mn)
+            self._done_in_cycle = True
+
     def _on_cycle(self, mn: ManagingNode) -> None:
         self.sdo.tick(mono_ns())
+        if self._done_in_cycle:
+            self._done_in_cycle = False
+            return
+        self._process_data(mn)
+
+    def _process_data(self, mn: ManagingNode) -> None:
         for node, pdo in self.rpdo.items():
             v = mn.cns[node]
             if v.rpdo_t_ns != self._rpdo_seen.get(node):

@@ -121,6 +121,9 @@ class ManagingNode:
             n: bytes(v.spec.preq_payload_size) for n, v in self.cns.items()}
         #: called after every cycle's async phase: exchange process data here (fast!)
         self.on_cycle: list[Callable[["ManagingNode"], None]] = []
+        #: called after each CN's PReq/PRes slot, with its node ID, before the next PReq leaves:
+        #: an application may act on a PRes within the cycle (see MnBinding.process_after)
+        self.after_slot: list[Callable[[int], None]] = []
         self.on_cn_event: list[Callable[[int, str], None]] = []
         self.on_asnd: Callable[[fr.Frame], None] | None = None  # SDO client hook
         #: configuration of a freshly identified CN (§7.4.2.2, e.g. SDO writes): returns a
@@ -188,9 +191,12 @@ class ManagingNode:
                          relative_time=(t_mono - self._start_mono) // 1000)
             self.t.send(fr.encode(soc), Group.SOC)
             rd = st == S.OPERATIONAL
+            after = self.after_slot
             for node, view in self.cns.items():
                 if view.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL):
                     self._poll_cn(view, rd)
+                for fn in after:
+                    fn(node)
         self._async_phase(t_mono)
         self._boot_step()
         for fn in self.on_cycle:

@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "button": "eplcell.commands.button",
     "record": "eplcell.commands.record",
     "fault": "eplcell.commands.fault",
+    "compare": "eplcell.commands.compare",
 }
 
 

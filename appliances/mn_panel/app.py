@@ -97,6 +97,8 @@ class PanelApp:
             event_arrival_ns=(lambda: cam_view.rpdo_t_ns) if cam_view is not None else None,
             latency=self.latency)
         binding.on_process_data.append(self.loop.step)
+        if cam is not None:  # its PRes -> the drive's PReq within one cycle
+            binding.process_after = cam.node_id
 
     # --- HMI (issue 9) ------------------------------------------------------------------------
     def start_hmi(self, host: str, port: int, token_file: str | None) -> None:

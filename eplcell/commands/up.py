@@ -31,6 +31,23 @@ def parse_appliances(text: str) -> tuple[str, ...]:
     return names
 
 
+#: the cell's design cycle (CELL.md §3)
+SPEC_CYCLE_US = 1000
+
+
+def default_cycle_us(names: tuple[str, ...], cores: int | None = None) -> int:
+    """1 ms, except for the whole cell (plant and vision PC too) on fewer than 4 cores.
+
+    Measured on the 2-core machine (docs/BENCHMARKS.md): with all six appliances at 1 ms, the
+    Python nodes, the plant and the vision PC want ~190 % of the two cores; the MN skips ~10 %
+    of its cycles and drops each CN a few times a minute, even under SCHED_FIFO, and the vision
+    PC starves. At 2 ms: no drop, ~0.7 % skipped, and the tracking error is a third.
+    """
+    cores = cores if cores is not None else (os.cpu_count() or 1)
+    whole = "plant" in names and "vision_pc" in names
+    return 2 * SPEC_CYCLE_US if whole and cores < 4 else SPEC_CYCLE_US
+
+
 def _default_run_dir() -> str:
     return os.path.join(os.environ.get("TMPDIR", "/tmp"), "eplcell",
                         time.strftime("run-%Y%m%d-%H%M%S"))
@@ -41,7 +58,9 @@ def _default_run_dir() -> str:
               show_default=True, help="raw: namespaces and veth (root); udp: loopback")
 @click.option("--duration", type=click.FloatRange(min=0.5), default=None,
               help="seconds to run (default: until Ctrl-C)")
-@click.option("--cycle-us", type=click.IntRange(200, 100_000), default=1000, show_default=True)
+@click.option("--cycle-us", type=click.IntRange(200, 100_000), default=None,
+              help="POWERLINK cycle (0x1006); default 1000, or 2000 for the whole cell on "
+                   "fewer than 4 cores")
 @click.option("--capture", type=click.Path(dir_okay=False), default=None,
               help="write every frame of the segment to this pcap")
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
@@ -57,7 +76,7 @@ def _default_run_dir() -> str:
 @click.option("--seed", type=int, default=None)
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
-def command(transport: str, duration: float | None, cycle_us: int, capture: str | None,
+def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
             report_path: str | None) -> None:
@@ -70,6 +89,12 @@ def command(transport: str, duration: float | None, cycle_us: int, capture: str 
             click.echo(f"eplcell: {why_not}: using POWERLINK/UDP on loopback", err=True)
     elif transport == "raw" and why_not is not None:
         raise click.UsageError(f"--transport raw: {why_not}")
+    if cycle_us is None:
+        cycle_us = default_cycle_us(names)
+        if cycle_us != SPEC_CYCLE_US:
+            click.echo(f"eplcell: {len(names)} appliances on {os.cpu_count()} cores: "
+                       f"{cycle_us} µs cycle (--cycle-us {SPEC_CYCLE_US} for 1 ms; see "
+                       "docs/BENCHMARKS.md, whole cell)", err=True)
     if rt is None:
         # six processes on two cores: without SCHED_FIFO the MN skipped 31 % of its 1 ms
         # cycles and dropped each CN ~1/s; with it, 0 drops (docs/BENCHMARKS.md, whole cell)

@@ -1,0 +1,133 @@
+"""`eplcell compare`: the paper's comparison, event path against frame path, as numbers.
+
+Each (speed, source) pair is one real `eplcell up` run, a process of its own with the same seed
+and path, writing its `--report`; this command only sequences them and puts the reports side by
+side. So every figure here is one a user can reproduce with the `eplcell up` line it prints.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import click
+
+SPEEDS = ("low", "medium", "high")
+SOURCES = ("event", "frame")
+
+
+def _num(v: object, fmt: str = "{:.1f}") -> str:
+    return fmt.format(v) if isinstance(v, (int, float)) else "-"
+
+
+def row(report: dict) -> dict:
+    """The figures of one run that the comparison shows."""
+    err, lat = report.get("tracking_error_mm", {}), report.get("latency_ms", {})
+    rates = report.get("data_rate_bytes_per_s", {})
+    src = report.get("source")
+    net = rates.get("event_path_powerlink" if src == "event" else "frame_path_modbus")
+    return {"rms_mm": err.get("rms"), "p95_mm": err.get("p95"), "max_mm": err.get("max"),
+            "lat_p50_ms": lat.get("p50"), "lat_p99_ms": lat.get("p99"),
+            "lat_max_ms": lat.get("max"),
+            "sensor_bytes_per_s": rates.get("raw_events" if src == "event" else "frames"),
+            "path_bytes_per_s": net,
+            "cpu_total": sum((report.get("cpu_percent") or {}).values()) or None,
+            "nodes": report.get("nodes")}
+
+
+def table(results: dict[str, dict[str, dict]]) -> str:
+    head = (f"{'speed':7s} {'source':6s} {'RMS mm':>7s} {'p95 mm':>7s} {'lat p50':>8s} "
+            f"{'lat p99':>8s} {'lat max':>8s} {'sensor kB/s':>12s} {'to panel kB/s':>14s} "
+            f"{'CPU %':>6s}")
+    lines = [head, "-" * len(head)]
+    for speed, by_src in results.items():
+        for src, r in by_src.items():
+            lines.append(
+                f"{speed:7s} {src:6s} {_num(r['rms_mm']):>7s} {_num(r['p95_mm']):>7s} "
+                f"{_num(r['lat_p50_ms'], '{:.2f}'):>8s} {_num(r['lat_p99_ms'], '{:.2f}'):>8s} "
+                f"{_num(r['lat_max_ms'], '{:.2f}'):>8s} "
+                f"{_num((r['sensor_bytes_per_s'] or 0) / 1000):>12s} "
+                f"{_num((r['path_bytes_per_s'] or 0) / 1000):>14s} {_num(r['cpu_total'], '{:.0f}'):>6s}")
+        ev, fr = by_src.get("event"), by_src.get("frame")
+        if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
+            lines.append(f"{'':7s} frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
+                         f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
+                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}")
+    return "\n".join(lines)
+
+
+def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    speeds = list(results)
+    for i, (key, label) in enumerate((("rms_mm", "tracking error RMS (mm)"),
+                                      ("lat_p50_ms", "latency p50 (ms), bars: p99"))):
+        ax = axes[i]
+        for j, src in enumerate(SOURCES):
+            vals = [results[s].get(src, {}).get(key) or 0 for s in speeds]
+            xs = [k + (j - 0.5) * 0.38 for k in range(len(speeds))]
+            if key == "lat_p50_ms":
+                p99 = [results[s].get(src, {}).get("lat_p99_ms") or 0 for s in speeds]
+                ax.bar(xs, vals, 0.36, label=src,
+                       yerr=[[0] * len(vals), [max(0, b - a) for a, b in zip(vals, p99)]])
+            else:
+                ax.bar(xs, vals, 0.36, label=src)
+        ax.set_xticks(range(len(speeds)), speeds)
+        ax.set_title(label)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+@click.command()
+@click.option("--speeds", default=",".join(SPEEDS), show_default=True,
+              help="comma list of low, medium, high")
+@click.option("--path", "path_", type=click.IntRange(1, 3), default=1, show_default=True)
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--duration", type=click.FloatRange(min=10.0), default=30.0, show_default=True,
+              help="seconds per run (the first 5 are not scored)")
+@click.option("--cycle-us", type=click.IntRange(200, 100_000), default=None,
+              help="passed to each eplcell up (default: its own)")
+@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="folder for the runs, compare.json and compare.png")
+def command(speeds: str, path_: int, seed: int, duration: float, cycle_us: int | None,
+            out_dir: str | None) -> None:
+    """Run the cell with the event and the frame source at each speed; print them side by side."""
+    chosen = tuple(s.strip() for s in speeds.split(",") if s.strip())
+    bad = [s for s in chosen if s not in SPEEDS]
+    if bad or not chosen:
+        raise click.BadParameter(f"unknown speed {', '.join(bad) or speeds!r}; known: "
+                                 + ", ".join(SPEEDS), param_hint="--speeds")
+    out = Path(out_dir or Path("/tmp/eplcell", time.strftime("compare-%Y%m%d-%H%M%S")))
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict[str, dict]] = {}
+    for speed in chosen:
+        for src in SOURCES:
+            run = out / f"{speed}-{src}"
+            report = run / "report.json"
+            cmd = [sys.executable, "-m", "eplcell", "up", "--quiet", "--duration",
+                   str(duration), "--source", src, "--speed", speed, "--path", str(path_),
+                   "--seed", str(seed), "--run-dir", str(run), "--report", str(report)]
+            if cycle_us:
+                cmd += ["--cycle-us", str(cycle_us)]
+            click.echo("eplcell compare: " + " ".join(["eplcell", *cmd[3:]]), err=True)
+            proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, timeout=duration + 180)
+            (out / f"{speed}-{src}.log").write_text(proc.stdout)
+            if proc.returncode != 0 or not report.exists():
+                tail = "\n".join(proc.stdout.splitlines()[-8:])
+                raise click.ClickException(f"the {speed}/{src} run failed "
+                                           f"(exit {proc.returncode}):\n{tail}")
+            results.setdefault(speed, {})[src] = row(json.loads(report.read_text()))
+    (out / "compare.json").write_text(json.dumps(
+        {"path": path_, "seed": seed, "duration_s": duration, "results": results}, indent=2))
+    picture(out / "compare.png", results)
+    click.echo(table(results))
+    click.echo(f"compare: {out / 'compare.json'} (+ compare.png)")
