@@ -13,11 +13,32 @@ HotPixel_LearnMs_U16 learns again.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
 #: a pixel is hot when it fired this many times more often than its 8 neighbours on average
 ISOLATION = 8.0
+
+
+@numba.njit(cache=True)
+def _count(x, y, width, height, counts):
+    for i in range(x.shape[0]):
+        if 0 <= x[i] < width and 0 <= y[i] < height:
+            counts[y[i] * width + x[i]] += 1
+
+
+@numba.njit(cache=True)
+def _keep(x, y, width, height, hot, keep):
+    """keep[i] = event i is not from a hot pixel (LDSI counts and drops the outside ones);
+    returns how many are dropped."""
+    dropped = 0
+    for i in range(x.shape[0]):
+        k = not (0 <= x[i] < width and 0 <= y[i] < height and hot[y[i] * width + x[i]])
+        keep[i] = k
+        if not k:
+            dropped += 1
+    return dropped
 
 
 class HotPixelMask:
@@ -40,18 +61,17 @@ class HotPixelMask:
         """The events that are not from a hot pixel (all of them while learning)."""
         if not len(events):
             return events
-        x, y = events["x"].astype(np.int64), events["y"].astype(np.int64)
-        inside = (x >= 0) & (x < self.width) & (y >= 0) & (y < self.height)
-        idx = np.where(inside, y * self.width + x, 0)
         if self.learning:
             if self._t0 is None:
                 self._t0 = int(events["t"][0])
-            np.add.at(self._counts, idx[inside], 1)
+            _count(events["x"], events["y"], self.width, self.height, self._counts)
             if int(events["t"][-1]) - self._t0 >= self.learn_ms * 1000:
                 self._finish()
             return events
-        keep = ~self._hot[idx] | ~inside  # LDSI counts and drops the outside ones itself
-        n = len(events) - int(keep.sum())
+        if not self.masked:
+            return events
+        keep = np.empty(len(events), np.bool_)
+        n = _keep(events["x"], events["y"], self.width, self.height, self._hot, keep)
         if n:
             self.dropped += n
             return events[keep]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -105,6 +106,9 @@ class CameraApp:
         #: the subscriber's stream counters (set by whoever subscribes; mirrored into 0x2030)
         self.bus_stats: StreamStats | None = None
         self._inbox: collections.deque[np.ndarray] = collections.deque()
+        #: readable while batches wait: the node's thread wakes on it (Transport.wake_fds), so
+        #: a batch is filtered when it arrives, not at the next PReq (a cycle later)
+        self.wake_fd = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
         self._reset_seen = self.values[K_RESET]
         self._timeout_ns = int(self.values[(P.VALID_TIMEOUT_INDEX, 0)]) * 1000
         for index in P.LDSI_INDEX.values():
@@ -123,6 +127,7 @@ class CameraApp:
             self.counters.overflow += 1
             return
         self._inbox.append(msg["events"])
+        os.eventfd_write(self.wake_fd, 1)
 
     @property
     def pending(self) -> int:
@@ -167,6 +172,10 @@ class CameraApp:
             changed = True
         inbox = self._inbox
         if inbox:
+            try:
+                os.eventfd_read(self.wake_fd)  # before draining: a later batch wakes us again
+            except BlockingIOError:
+                pass
             changed = True
             while inbox:
                 self.process(inbox.popleft())
@@ -324,6 +333,7 @@ class CameraNodeHooks:
         if cn.tpdo_source is not None:
             cn.tpdo_source = self.app.timed_tpdo(cn.tpdo_source)
         cn.on_transition.append(self.app.on_transition)
+        cn.t.wake_fds = (self.app.wake_fd,)
 
     def idle(self, cn) -> None:
         if not self.phase.may_work():
@@ -345,3 +355,10 @@ def warm_up() -> None:
     filt.process(frozen)
     Tracker(window=2).positions(filt.process(frozen))
     Tracker(window=2).positions(frozen)
+    for batch in (ev, frozen):  # the hot-pixel mask's two kernels, learning then masking
+        mask = HotPixelMask(8, 8, learn_ms=1)
+        mask(batch)
+        late = batch.copy()
+        late["t"] += 10_000
+        mask(late)
+        mask(batch)

@@ -125,8 +125,12 @@ class Pollable(ABC):
     """A file descriptor with a queue of records behind it and a timed ``recv``.
 
     Subclasses implement ``fileno`` and ``_recv_nowait``; ``recv`` polls the descriptor between
-    tries.
+    tries. ``wake_fds``: more descriptors that end a ``recv`` early (returning None) when they
+    become readable, e.g. an application's eventfd that says "data to work on": the node's
+    thread then does that work at once instead of at its next frame.
     """
+
+    wake_fds: tuple[int, ...] = ()
 
     @abstractmethod
     def fileno(self) -> int:
@@ -157,10 +161,13 @@ class Pollable(ABC):
                     # socket): they count as received by now
                     return self._recv_nowait()
                 wait = left / 1e9
-            if select.select((fd,), (), (), wait)[0]:
+            ready = select.select((fd, *self.wake_fds), (), (), wait)[0]
+            if ready:
                 item = self._recv_nowait()
                 if item is not None:
                     return item
+                if ready[-1] != fd:  # woken by the application
+                    return None
 
 
 class Transport(Pollable):

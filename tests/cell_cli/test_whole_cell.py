@@ -1,0 +1,74 @@
+"""The whole cell end to end: `eplcell up` with all six appliances in namespaces, 20 s per source.
+
+What the bounds mean. On path 1 (the loop) the ball runs round the table along its walls, its
+RMS distance from the robot's parked pose ~200 mm. A robot that does not follow scores that; one
+that lags by seconds or chases hot pixels scores close to it. The cell must halve it (RMS), and
+its median error must be within 40 mm, two ball diameters. Measured (docs/BENCHMARKS.md, low
+speed, 2 ms cycle): event path RMS 13-15 mm and median 12-14 mm in most runs; on this 2-core
+host a run where the MN drops the camera CN during a host stall reaches RMS 50-70 mm (the robot
+holds its last target until the camera is back), still well inside both bounds; frame path RMS
+14-41 mm, its tail from the vision PC's stale spells when the nodes take the cores.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eplcell.cell import can_use_netns
+
+pytestmark = [pytest.mark.skipif(can_use_netns() is not None,
+                                 reason=f"needs root and ip netns: {can_use_netns()}"),
+              pytest.mark.netns]
+
+MEDIAN_BOUND_MM = 40.0
+SETTLE_S = 5.0
+HOME_MM = (200.0, 150.0)  # the robot's parked pose: the table centre (the panel's HOME)  # the report leaves out the first 5 s (boot, operator reset, path prelude)
+
+
+def parked_rms_mm(run: Path) -> float:
+    """The error of a robot that stays where it started, from the same run's truth (the
+    ball's distance from the parked pose)."""
+    tr = np.load(run / "score.npz")["truth"]
+    t = (tr["t_ns"] - tr["t_ns"][0]) / 1e9
+    tr = tr[t >= SETTLE_S]
+    d = np.hypot(tr["ball_x_mm"] - HOME_MM[0], tr["ball_y_mm"] - HOME_MM[1])
+    return float(np.sqrt(np.mean(d ** 2)))
+
+
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("source", ["event", "frame"])
+def test_the_robot_follows_the_ball_and_the_report_is_complete(tmp_path: Path,
+                                                               source: str) -> None:
+    run, report_path = tmp_path / "run", tmp_path / "report.json"
+    r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--duration", "20", "--quiet",
+                        "--source", source, "--speed", "low", "--path", "1", "--seed", "1",
+                        "--run-dir", str(run), "--report", str(report_path)],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    rep = json.loads(report_path.read_text())
+    # the report: every field the issue names, with figures in it
+    assert rep["source"] == source
+    assert rep["nodes"] == {"1": "OPERATIONAL", "2": "OPERATIONAL", "3": "OPERATIONAL",
+                            "240": "OPERATIONAL"}
+    err, lat = rep["tracking_error_mm"], rep["latency_ms"]
+    assert {"rms", "p95", "max"} <= set(err) and err["n"] > 10_000
+    assert {"p50", "p99", "max"} <= set(lat) and lat["n"] > 50
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"]
+    assert set(rep["cpu_percent"]) == {"plant", "mn_panel", "cn_camera", "cn_drive", "cn_io",
+                                       "vision_pc"}
+    assert all(v > 0 for v in rep["cpu_percent"].values())
+    rates = rep["data_rate_bytes_per_s"]
+    assert rates["raw_events"] > rates["ldsi_output"] > 0 and rates["frames"] > 0
+    assert report_path.with_suffix(".png").stat().st_size > 10_000
+    # the robot follows the ball
+    parked = parked_rms_mm(run)
+    assert parked > 100.0  # the ball did go round the table
+    assert err["rms"] < parked / 2 and err["p50"] < MEDIAN_BOUND_MM, (err, parked)
+    # the run folder tells what ran where
+    topo = json.loads((run / "topology.json").read_text())
+    assert topo["transport"] == "raw" and set(topo["nodes"]) == set(rep["cpu_percent"])
