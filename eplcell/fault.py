@@ -74,7 +74,7 @@ class FaultError(RuntimeError):
 @dataclass(frozen=True)
 class NodeRef:
     name: str
-    node_id: int
+    node_id: int | None  # None: an IP host of the cell (plant, vision PC), no POWERLINK node
     netns: str | None  # None over UDP
     port: str | None  # its bridge port in the bridge namespace (raw only)
 
@@ -98,11 +98,14 @@ class RunCell:
             raise FaultError(f"{run}/topology.json: {exc}") from None
         nodes = {}
         for name, n in topo.get("nodes", {}).items():
-            nid = int(n["node_id"])
-            nodes[name] = NodeRef(name, nid, n.get("netns"), f"n{nid}" if n.get("netns") else None)
+            nid = None if n.get("node_id") is None else int(n["node_id"])
+            ns = n.get("netns")
+            # bridge ports are named after the namespace's suffix: n<N> for a node, h<i> for
+            # a host (epl.netns.Segment)
+            nodes[name] = NodeRef(name, nid, ns, ns.rsplit("-", 1)[1] if ns else None)
         bridge = topo.get("bridge_netns")
         if bridge is None and topo.get("transport") == "raw" and nodes:
-            any_ns = next(iter(nodes.values())).netns or ""
+            any_ns = next(iter(nodes.values())).netns or ""  # noqa: the same run id for all
             bridge = any_ns.rsplit("-", 1)[0] + "-br"  # Segment naming: <run_id>-n<N>, -br
         return cls(run.resolve(), topo.get("transport", "udp"), int(topo.get("cycle_us", 1000)),
                    nodes, bridge)
@@ -397,8 +400,9 @@ def _kill_end(run: RunCell, rec: dict, final: bool) -> dict:
 def _impair_start(run: RunCell, ref: NodeRef, spec: FaultSpec, fid: str) -> dict:
     imp = spec.impairment
     assert imp is not None and ref.netns and ref.port and run.bridge_netns
-    fns = f"{run.fault_netns_prefix}-f{ref.node_id}"
-    bport = f"fz{ref.node_id}"
+    key = ref.node_id if ref.node_id is not None else ref.port  # a host: h<i>
+    fns = f"{run.fault_netns_prefix}-f{key}"
+    bport = f"fz{key}"
     cfg = {"node_netns": ref.netns, "bridge_netns": run.bridge_netns, "fault_netns": fns,
            "node_if": "epl0", "port": ref.port, "from_if": "fz1", "to_if": "fzb1",
            "impairment": asdict(imp), "counters": str(run.run_dir / f"relay-{fid}.json")}
@@ -537,8 +541,8 @@ def episode_figures(capture: str | os.PathLike, log: list[dict[str, Any]], cycle
     ends = {r["id"]: r for r in log if r.get("event") == "end"}
     soc_t = tb.t[tb.mt == SOC]
     out = []
-    for r in (r for r in log if r.get("event") == "start"):
-        n, t0 = int(r["node_id"]), int(r["t_ns"])
+    for r in (r for r in log if r.get("event") == "start" and r.get("node_id") is not None):
+        n, t0 = int(r["node_id"]), int(r["t_ns"])  # (a fault on a host has no POWERLINK slot)
         t1 = ends[r["id"]]["t_ns"] if r["id"] in ends else None
         hi = t1 if t1 is not None else int(tb.t[-1]) if len(tb.t) else t0
         win = (tb.t >= t0) & (tb.t <= hi)
