@@ -76,8 +76,12 @@ def _axis_status(i: int) -> tuple[PdoVar, ...]:
 
 
 RW = Access.RW
+COMMAND_TIMEOUT_CYCLES = 10
 PARAMETERS = record(PARAMS, "Drive_Parameters_REC", [
-    Var(1, "CommandTimeoutCycles_U16", T.UNSIGNED16, RW, 3, 1, 1000),
+    # 10 cycles (20 ms at the whole cell's 2 ms): with 3, this host's 5-10 ms stalls made the
+    # drive quick-stop several times a minute in the whole cell, each costing the robot ~10
+    # cycles of re-enable while the ball ran on; the E-stop path (STO wire) is not affected
+    Var(1, "CommandTimeoutCycles_U16", T.UNSIGNED16, RW, COMMAND_TIMEOUT_CYCLES, 1, 1000),
     Var(2, "StoWireTimeoutMs_U16", T.UNSIGNED16, RW, 100, 5, 2000),
     Var(3, "AnglesIdlePeriodMs_U16", T.UNSIGNED16, RW, 100, 1, 10_000),
 ])
