@@ -19,6 +19,7 @@ BENCHES: dict[str, str] = {
     "transport": "epl.transport.bench",
     "pdo": "epl.pdo",
     "ldsi": "appliances.cn_camera.bench",
+    "tracker": "appliances.cn_camera.bench_tracker",
     "vision": "appliances.vision_pc.bench",
     "panel": "appliances.mn_panel.bench",
 }
