@@ -95,12 +95,6 @@ def _attach_filter(sock: socket.socket, insns: list[tuple[int, int, int, int]]) 
     sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, prog)
 
 
-#: classic BPF: POWERLINK SoC frames only
-SOC_ONLY_FILTER = [(0x28, 0, 0, 12), (0x15, 0, 4, ETHERTYPE_EPL), (0x30, 0, 0, 14),
-                   (0x54, 0, 0, 0x7F), (0x15, 0, 1, int(MessageType.SOC)),
-                   (0x06, 0, 0, 0xFFFF), (0x06, 0, 0, 0)]
-
-
 def _attach_epl_filter(sock: socket.socket) -> None:
     _attach_filter(sock, _BPF_EPL)
 
@@ -111,6 +105,36 @@ _ACCEPT, _DROP = 0xFFFF, 0
 #: octets from the Ethernet header's start: POWERLINK's MessageType, Destination, and the SoA's
 #: RequestedServiceTarget (DS 301 §4.6.1.1: MType 0, Dst 1, Src 2; SoA: target at 7)
 _OFF_MTYPE, _OFF_DST, _OFF_SOA_TARGET = 14, 15, 21
+#: one instruction: (label, opcode, k, jump-if-true label, jump-if-false label), None = next
+_Insn = tuple[str | None, int, int, str | None, str | None]
+
+
+def _assemble(prog: list[_Insn]) -> list[tuple[int, int, int, int]]:
+    """Labels to the relative jump offsets of classic BPF (code, jt, jf, k)."""
+    where = {label: i for i, (label, *_rest) in enumerate(prog) if label}
+    out = []
+    for i, (_label, code, k, jt, jf) in enumerate(prog):
+        if code == _JEQ_K:
+            out.append((code, where[jt] - i - 1 if jt else 0, where[jf] - i - 1 if jf else 0,
+                        int(k)))
+        else:
+            out.append((code, 0, 0, int(k)))
+    return out
+
+
+def _mtype_prologue() -> list[_Insn]:
+    return [(None, _LDH_ABS, 12, None, None),
+            (None, _JEQ_K, ETHERTYPE_EPL, None, "drop"),
+            (None, _LDB_ABS, _OFF_MTYPE, None, None),
+            (None, _ALU_AND_K, 0x7F, None, None)]
+
+
+_EPILOGUE: list[_Insn] = [("accept", _RET_K, _ACCEPT, None, None),
+                          ("drop", _RET_K, _DROP, None, None)]
+
+#: classic BPF: POWERLINK SoC frames only (a CN's deferred socket)
+SOC_ONLY_FILTER = _assemble(
+    [*_mtype_prologue(), (None, _JEQ_K, MessageType.SOC, "accept", "drop"), *_EPILOGUE])
 
 
 def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, int, int]]:
@@ -118,21 +142,17 @@ def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, in
 
     What a POWERLINK NIC's frame filter does in hardware: the node wakes for the frames it acts
     on, every SoC, its own PReq, an SoA that invites it, an ASnd to it or to all, and no other
-    (another CN's PRes, an SoA inviting someone else). On this 2-core host a wake-up costs
-    50-150 µs of a core, and without the filter a CN of this cell woke five times a cycle, not
-    two. Other message types pass, so the node still counts what it cannot use.
+    (another CN's PRes, an SoA inviting someone else). Without it a CN of this cell woke five
+    times a cycle (three of them for nothing); other message types pass, so the node still
+    counts what it cannot use.
 
     ``soc=False``: drop the SoC too, for a port that reads it from a deferred socket
     (:data:`SOC_ONLY_FILTER`, the ``deferred_filter`` of :class:`RawTransport`).
     """
     n = node_id & 0xFF
     mt = MessageType
-    # (label, code, k, jump-if-true label, jump-if-false label); None: the next instruction
-    prog: list[tuple[str | None, int, int, str | None, str | None]] = [
-        (None, _LDH_ABS, 12, None, None),
-        (None, _JEQ_K, ETHERTYPE_EPL, None, "drop"),
-        (None, _LDB_ABS, _OFF_MTYPE, None, None),
-        (None, _ALU_AND_K, 0x7F, None, None),
+    return _assemble([
+        *_mtype_prologue(),
         (None, _JEQ_K, mt.SOC, "accept" if soc else "drop", None),
         (None, _JEQ_K, mt.PREQ, "accept", None),  # unicast: only ours reach the port
         (None, _JEQ_K, mt.PRES, "drop", None),
@@ -143,17 +163,8 @@ def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, in
         (None, _LDB_ABS, _OFF_DST, None, None),
         (None, _JEQ_K, n, "accept", None),
         (None, _JEQ_K, NodeId.BROADCAST, "accept", "drop"),
-        ("accept", _RET_K, _ACCEPT, None, None),
-        ("drop", _RET_K, _DROP, None, None),
-    ]
-    where = {label: i for i, (label, *_rest) in enumerate(prog) if label}
-    out = []
-    for i, (_label, code, k, jt, jf) in enumerate(prog):
-        if code == _JEQ_K:
-            out.append((code, where[jt] - i - 1 if jt else 0, where[jf] - i - 1 if jf else 0, k))
-        else:
-            out.append((code, 0, 0, k))
-    return out
+        *_EPILOGUE,
+    ])
 
 
 def _packet_socket(ifname: str | None, rcvbuf: int, *, tap: bool = False) -> socket.socket:
