@@ -377,6 +377,12 @@ class Cell:
             lat = " ".join(f"{n}:{v['pres_latency_us']['p50']:.0f}us"
                            for n, v in mn.get("cns", {}).items())
             parts.append(f"cycles={c['cycles']} skipped={c['cycles_skipped']} PRes p50 {lat}")
+        try:
+            live = json.loads((self.run_dir / "score.live.json").read_text())
+            parts.append(f"tracking error {live['error_rms_mm']:.0f} mm RMS (last "
+                         f"{live['window_s']:.0f} s)")
+        except (OSError, ValueError, KeyError):
+            pass
         return " ".join(parts)
 
     def _respawned(self) -> list[int]:

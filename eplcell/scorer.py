@@ -21,6 +21,10 @@ from appliances.common import bus
 from epl.clock import now_ns
 
 
+#: the last second's tracking error, rewritten every 0.5 s while the cell runs
+LIVE_FILE = "score.live.json"
+
+
 class Scorer:
     def __init__(self, connect: list[str]) -> None:
         self._lock = threading.Lock()
@@ -78,6 +82,27 @@ class Scorer:
             "rates_bytes_per_s": {k: v[1] / wall for k, v in sizes.items()},
         }, indent=1))
 
+    def live(self, window_s: float = 1.0) -> dict:
+        """The tracking error (TCP to ball, mm) over the last `window_s` of truth: the live
+        status line of `eplcell up` shows it."""
+        need = int(window_s * 1000)  # the plant's 1 kHz truth
+        with self._lock:
+            recent, n = [], 0
+            for a in reversed(self.truth):
+                recent.append(a)
+                n += len(a)
+                if n >= need:
+                    break
+        if not recent:
+            return {}
+        tr = np.concatenate(recent[::-1])[-need:]
+        e = np.hypot(tr["ball_x_mm"] - tr["tcp_x_mm"], tr["ball_y_mm"] - tr["tcp_y_mm"])
+        e = e[np.isfinite(e)]
+        if not len(e):
+            return {}
+        return {"t_ns": int(tr["t_ns"][-1]), "window_s": window_s,
+                "error_rms_mm": float(np.sqrt(np.mean(e ** 2))), "error_now_mm": float(e[-1])}
+
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
@@ -96,9 +121,15 @@ def main(connect: tuple[str, ...], run_dir: str, duration: float | None) -> None
     scorer = Scorer(list(connect))
     end = time.monotonic() + duration if duration else None
     try:
+        live = Path(run_dir, LIVE_FILE)
         while not stop.wait(0.5):
             if end is not None and time.monotonic() >= end:
                 break
+            now = scorer.live()
+            if now:
+                tmp = live.with_suffix(".tmp")
+                tmp.write_text(json.dumps(now))
+                tmp.replace(live)
     finally:
         scorer.write(Path(run_dir))
         scorer.close()
