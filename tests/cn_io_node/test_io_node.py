@@ -193,3 +193,20 @@ def test_record_publisher_encodes_what_bus_decodes() -> None:
         assert raw == ref
     with pytest.raises(ValueError, match="format"):
         RecordPublisher(Session(), bus.SCHEMAS[bus.Key.ANGLES], "<qd")
+
+
+def test_a_path_chosen_before_the_reset_starts_with_its_prelude_when_the_relay_closes() -> None:
+    # the cell selects its path at boot, before the operator's reset: the sequence must not
+    # run on with its valves cut off (the prelude lost, the ball left at the table centre)
+    with MemorySegment(drive=False) as seg, Buttons(seg):
+        seg.wait(seg.operational, 15, "CN 3 OPERATIONAL")
+        seg.panel.path, seg.panel.speed = 1, 1
+        time.sleep(2.5)  # longer than the loop's 2 s prelude
+        assert all(v == 0 for _, v, _ in seg.outputs_log)  # relay open: no supply
+        starts = seg.io.program.stats.path_starts
+        n0 = len(seg.outputs_log)
+        seg.panel.pulse_reset()
+        seg.wait(lambda: any(v for _, v, _ in seg.outputs_log[n0:]), 3, "a valve opened")
+        first = next(v for _, v, _ in seg.outputs_log[n0:] if v)
+        assert first == 1 << 7  # the prelude's mid-far jet, not a step of the loop
+        assert seg.io.program.stats.path_starts == starts + 1
