@@ -401,7 +401,7 @@ class Cell:
         if self._scorer is not None:  # first: it writes the score as it stops
             try:
                 os.killpg(self._scorer.pid, 15)
-                self._scorer.wait(10)
+                self._scorer.wait(60)  # it writes the whole run's truth as it stops
             except (ProcessLookupError, subprocess.TimeoutExpired):
                 self._scorer.kill()
             self._scorer = None

@@ -75,7 +75,9 @@ class Scorer:
             sizes = {k: list(v) for k, v in self.sizes.items()}
             n_events = self.n_events
         wall = (now_ns() - self.t_start_ns) / 1e9
-        np.savez_compressed(run_dir / "score.npz", truth=truth)
+        # uncompressed: an hour of 1 kHz truth (~200 MB) is written in about a second, where
+        # compressing it outlasted the cell's 10 s stop budget and the score was lost
+        np.savez(run_dir / "score.npz", truth=truth)
         (run_dir / "score.json").write_text(json.dumps({
             "wall_s": wall, "truth_records": int(truth.size), "messages": sizes,
             "raw_events": n_events, "malformed": self.malformed,

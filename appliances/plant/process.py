@@ -127,6 +127,18 @@ class PlantProcess:
             if valves is not None:
                 plant.set_outputs(valves(plant.t_us * 1e-6), plant.light.output)
             tick = plant.step()
+            # a sensor reports what happened only after it happened: the tick is computed
+            # ahead and published when its end is reached (publishing at once sent events up
+            # to a tick before their own time stamps, which shortened every latency measured)
+            st.ticks += 1
+            deadline = start + st.ticks * tick_ns
+            lag = mono_ns() - deadline
+            if lag > 0:
+                if lag > 1e6:
+                    st.late_ticks += 1
+                st.max_lag_ms = max(st.max_lag_ms, lag / 1e6)
+            else:
+                time.sleep(-lag / 1e9)
             self.pub_events.put([tick.events], t_data_ns=tick.t1_ns)
             self.pub_labels.put([tick.labels], t_data_ns=tick.t1_ns)
             st.events += len(tick.events)
@@ -140,15 +152,6 @@ class PlantProcess:
                 truth.clear()
             if changed or st.ticks % buttons_every == 0:
                 self._publish_buttons(tick.t1_ns)
-            st.ticks += 1
-            deadline = start + st.ticks * tick_ns
-            lag = mono_ns() - deadline
-            if lag > 0:
-                if lag > 1e6:
-                    st.late_ticks += 1
-                st.max_lag_ms = max(st.max_lag_ms, lag / 1e6)
-            else:
-                time.sleep(-lag / 1e9)
         return st
 
     def close(self) -> None:
