@@ -370,7 +370,11 @@ class Cell:
         parts = []
         for name in self.appliances:
             s = st.get(name)
-            parts.append(f"{name}={s['state'] if s else '-'}")
+            # the hosts (plant, vision PC) have no NMT state: "running" while alive
+            p = self.procs.get(name)
+            alive = p is not None and p.popen.poll() is None
+            state = (s.get("state") if s else None) or ("running" if alive else "-")
+            parts.append(f"{name}={state}")
         mn = st.get("mn_panel")
         if mn:
             c = mn["counters"]
