@@ -45,11 +45,17 @@ def parked_rms_mm(run: Path) -> float:
 def test_the_robot_follows_the_ball_and_the_report_is_complete(tmp_path: Path,
                                                                source: str) -> None:
     run, report_path = tmp_path / "run", tmp_path / "report.json"
-    r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--duration", "20", "--quiet",
+    r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--duration", "20",
                         "--source", source, "--speed", "low", "--path", "1", "--seed", "1",
                         "--run-dir", str(run), "--report", str(report_path)],
                        capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    # the live status (a line each 0.5 s when stderr is no terminal): states and the error
+    status = [ln for ln in r.stderr.splitlines() if ln.startswith("plant=")]
+    assert len(status) > 20, r.stderr[-2000:]
+    assert any("cn_camera=OPERATIONAL" in ln and "vision_pc=running" in ln
+               for ln in status[-10:]), status[-10:]
+    assert sum("tracking error" in ln for ln in status) > 10, status[-10:]
     rep = json.loads(report_path.read_text())
     # the report: every field the issue names, with figures in it
     assert rep["source"] == source
