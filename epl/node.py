@@ -116,6 +116,8 @@ class StatusWriter:
 
     def stop(self) -> None:
         self._stop.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(2.0)  # its write and this last one share the temporary file
         self.write()
 
 

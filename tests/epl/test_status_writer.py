@@ -1,0 +1,22 @@
+"""StatusWriter: the last write at stop never races the side thread's (both use one tmp file)."""
+from __future__ import annotations
+
+import json
+
+from epl.node import StatusWriter
+
+
+def test_stop_joins_the_thread_before_its_last_write(tmp_path):
+    path = tmp_path / "s.json"
+    n = {"i": 0}
+
+    def snap() -> dict:
+        n["i"] += 1
+        return {"i": n["i"], "pad": "x" * 200_000}  # a slow-ish write, to widen the window
+
+    for _ in range(30):
+        w = StatusWriter(str(path), snap, period_s=0.0005)
+        w.start()
+        w.stop()  # raised FileNotFoundError now and then when both renamed the same tmp
+        assert json.loads(path.read_text())["i"] == n["i"]
+        assert not w._thread.is_alive()
