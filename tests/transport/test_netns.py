@@ -159,8 +159,11 @@ def gone(pid: int) -> bool:
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_removed_when_the_user_process_is_signalled(signum):
+    # default dispositions in the user's process: under nohup (or any parent that ignores
+    # SIGHUP) an ignored SIGHUP is inherited, and a program rightly keeps ignoring it
     user = subprocess.Popen(
-        [sys.executable, "-c", USER, "epltsig"], cwd=ROOT, stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", USER, "epltsig"], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
     )
     try:
         run_id, sleeper = user.stdout.readline().split()
