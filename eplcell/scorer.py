@@ -19,6 +19,7 @@ import numpy as np
 
 from appliances.common import bus
 from epl.clock import now_ns
+from eplcell.report import tracking_error
 
 
 #: the last second's tracking error, rewritten every 0.5 s while the cell runs
@@ -98,7 +99,7 @@ class Scorer:
         if not recent:
             return {}
         tr = np.concatenate(recent[::-1])[-need:]
-        e = np.hypot(tr["ball_x_mm"] - tr["tcp_x_mm"], tr["ball_y_mm"] - tr["tcp_y_mm"])
+        _, e = tracking_error(tr, 0.0)  # the report's own measure
         e = e[np.isfinite(e)]
         if not len(e):
             return {}

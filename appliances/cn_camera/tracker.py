@@ -97,14 +97,15 @@ def _track(ev, bt, bx, by, fill, radius, min_nb, centroid, out):
         if best < min_nb:
             continue
         wx, wy = bx[winner], by[winner]
-        sx = 0.0
-        sy = 0.0
-        k = 0
-        for b in range(window):
-            if abs(bx[b] - wx) <= centroid and abs(by[b] - wy) <= centroid:
-                sx += bx[b]
-                sy += by[b]
-                k += 1
+        sx = float(wx)
+        sy = float(wy)
+        k = 1
+        if centroid > 0:  # the winner itself is in; add the others near it
+            for b in range(window):
+                if b != winner and abs(bx[b] - wx) <= centroid and abs(by[b] - wy) <= centroid:
+                    sx += bx[b]
+                    sy += by[b]
+                    k += 1
         out[n_out].t = bt[winner]
         out[n_out].x = wx
         out[n_out].y = wy
