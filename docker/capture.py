@@ -26,7 +26,7 @@ import click
 
 from epl.clock import mono_ns
 from epl.constants import ETH_HEADER_LEN, MessageType
-from epl.pcap import PcapWriter
+from epltools.pcap import PcapWriter
 from epl.transport.raw import RawCapture
 
 log = logging.getLogger("eplcell.capture")

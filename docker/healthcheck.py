@@ -1,7 +1,7 @@
 """Container health check: healthy when the node's NMT state is OPERATIONAL.
 
 Reads the status file the node writes a few times a second (``--status-file``, JSON from
-:mod:`epl.node`), so checking costs the cycle nothing. Prints one line that Docker keeps in the
+:mod:`epl.runtime.status`), so checking costs the cycle nothing. Prints one line that Docker keeps in the
 container's health log (``docker inspect``). Exit 0 healthy, 1 not (yet).
 
 - a node (role mn/cn): its state is OPERATIONAL; for the MN, every CN it manages too;

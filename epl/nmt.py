@@ -182,32 +182,3 @@ def cn_state_machine() -> NmtStateMachine:
 
 def mn_state_machine() -> NmtStateMachine:
     return NmtStateMachine(MN_TABLE)
-
-
-@dataclass(slots=True)
-class ThresholdCounter:
-    """A DLL error threshold counter (DS 301 §4.7.4): +8 per error, −1 per good cycle.
-
-    ``cumulative`` counts every error (CumulativeCnt_U32), ``count`` is ThresholdCnt_U32, and
-    reaching ``threshold`` (Threshold_U32; 0 disables) signals the error to NMT and starts
-    over.
-    """
-
-    threshold: int = 15
-    count: int = 0
-    cumulative: int = 0
-    signalled: int = 0
-
-    def error(self) -> bool:
-        """Count one error; True when the threshold is reached (the caller acts on it)."""
-        self.cumulative += 1
-        self.count += 8
-        if self.threshold and self.count >= self.threshold:
-            self.count = 0
-            self.signalled += 1
-            return True
-        return False
-
-    def good(self) -> None:
-        if self.count:
-            self.count -= 1

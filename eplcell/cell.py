@@ -2,7 +2,7 @@
 
 Each appliance is its own process, started with the same entry point compose uses
 (`python -m appliances.<name>`). With root, every POWERLINK node runs in its own network
-namespace on a veth bridge (:class:`epl.netns.Segment`) and frames are raw Ethernet; without
+namespace on a veth bridge (:class:`epltools.netns.Segment`) and frames are raw Ethernet; without
 root the nodes talk POWERLINK/UDP on loopback. The run folder holds each appliance's log and
 status file, the topology actually used, and the outputs.
 """
@@ -113,7 +113,7 @@ def can_use_netns() -> str | None:
     """None when namespaces can be used, else why not."""
     if os.geteuid() != 0:
         return "not running as root"
-    from epl.netns import netns_unavailable_reason
+    from epltools.netns import netns_unavailable_reason
 
     return netns_unavailable_reason()
 
@@ -123,7 +123,7 @@ class CaptureThread(threading.Thread):
 
     def __init__(self, capture: Any, path: str) -> None:
         super().__init__(daemon=True, name="capture")
-        from epl.pcap import PcapWriter
+        from epltools.pcap import PcapWriter
 
         self._cap = capture
         self._f = open(path, "wb")
@@ -212,7 +212,7 @@ class Cell:
                            stdout=subprocess.DEVNULL)
             self.warmup_s = time.monotonic() - t0
         if self.transport == "raw":
-            from epl.netns import Segment
+            from epltools.netns import Segment
 
             nodes = tuple(APPLIANCES[a] for a in self.appliances if APPLIANCES[a] is not None)
             hosts = tuple(a for a in self.appliances if APPLIANCES[a] is None)
@@ -244,7 +244,7 @@ class Cell:
     def _acknowledge_safety(self, timeout_s: float = 60.0) -> None:
         """Do what the operator does after power-on: acknowledge the safety relay on the panel
         (it opens at power-up and needs a reset before anything moves). Once, at start."""
-        from epl.control import request
+        from epl.runtime.control import request
 
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and not self._stopping:

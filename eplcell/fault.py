@@ -101,7 +101,7 @@ class RunCell:
             nid = None if n.get("node_id") is None else int(n["node_id"])
             ns = n.get("netns")
             # bridge ports are named after the namespace's suffix: n<N> for a node, h<i> for
-            # a host (epl.netns.Segment)
+            # a host (epltools.netns.Segment)
             nodes[name] = NodeRef(name, nid, ns, ns.rsplit("-", 1)[1] if ns else None)
         bridge = topo.get("bridge_netns")
         if bridge is None and topo.get("transport") == "raw" and nodes:
@@ -532,9 +532,9 @@ def episode_figures(capture: str | os.PathLike, log: list[dict[str, Any]], cycle
     """Per fault: PRes missing, cycles to the MN's reaction, time to OPERATIONAL again."""
     import numpy as np
 
-    from epl.analysis.capture import read_capture
-    from epl.analysis.link import locate
-    from epl.analysis.table import PREQ, PRES, SOC, build
+    from epltools.analysis.capture import read_capture
+    from epltools.analysis.link import locate
+    from epltools.analysis.table import PREQ, PRES, SOC, build
     from epl.constants import NMTState
 
     tb = build(cap := read_capture(capture), locate(cap))
@@ -590,7 +590,7 @@ class _Path:
 
 
 def _packet_socket(netns: str, ifname: str, proto: int) -> socket.socket:
-    from epl.netns import NETNS_DIR, enter_netns
+    from epltools.netns import NETNS_DIR, enter_netns
 
     with enter_netns(os.path.join(NETNS_DIR, netns)):
         s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(proto))
@@ -717,7 +717,7 @@ def _relay_main(argv: list[str]) -> int:
         print("usage: python -m eplcell.fault relay CONFIG.json", file=sys.stderr)
         return 2
     with contextlib.suppress(Exception):
-        from epl.rt import set_timer_slack
+        from epl.runtime.realtime import set_timer_slack
 
         set_timer_slack(1)
     # the relay stands in for a cable: it must not add the host's scheduling jitter (a late SoC

@@ -62,7 +62,7 @@ def tracking_error(truth: np.ndarray, settle_s: float) -> tuple[np.ndarray, np.n
 def capture_latency_ms(pcap: Path, drive_node: int = 2) -> np.ndarray:
     """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp."""
     from appliances.cn_drive.process_data import LAYOUT
-    from epl.pcap import read_pcap
+    from epltools.pcap import read_pcap
 
     off = 0
     for v in LAYOUT.rpdo:

@@ -11,9 +11,9 @@ from collections.abc import Callable, Iterator
 
 import epl
 from epl.clock import mono_ns, now_ns
-from epl.cn import CnConfig, ControlledNode
+from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState
-from epl.mn import CnBoot, CnSpec, ManagingNode, MnConfig
+from epl.dll.mn import CnBoot, CnSpec, ManagingNode, MnConfig
 from epl.profiles import node_profile  # imported here, so atheris instruments them too
 from epl.sdo.server import SdoServer
 from epl.transport.memory import MemoryHub

@@ -1,14 +1,14 @@
-"""Shared fixtures. `segment`: the cell's POWERLINK segment in network namespaces (epl.netns).
+"""Shared fixtures. `segment`: the cell's POWERLINK segment in network namespaces (epltools.netns).
 
 Default nodes are the cell's (240, 1, 2, 3); choose others with
 ``@pytest.mark.parametrize("segment", [{"nodes": (240, 1)}], indirect=True)`` (any keyword of
-``epl.netns.Segment``). Skips with the reason when namespaces cannot be built (not root, no ip).
+``epltools.netns.Segment``). Skips with the reason when namespaces cannot be built (not root, no ip).
 """
 from __future__ import annotations
 
 import pytest
 
-from epl import netns
+from epltools import netns
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import logging
 
 import click
 
-from epl.node import common
+from appliances.common.node_cli import node_options
 
 log = logging.getLogger("cn_camera")
 
@@ -30,7 +30,7 @@ def app_status_path(status_file: str | None) -> str | None:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@common
+@node_options
 @click.option("--node-id", type=click.IntRange(1, 239), default=1, show_default=True)
 @click.option("--members", default="240,1,2,3", show_default=True,
               help="node IDs on the segment (--transport udp)")
@@ -47,16 +47,17 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     from appliances.cn_camera import process_data
     from appliances.cn_camera.node import CameraApp, CameraNodeHooks, warm_up
     from appliances.common import bus
-    from epl.cn import CnConfig
-    from epl.node import (StatusWriter, _setup, identity_from_od, open_node_transport,
-                          run_cn)
+    from epl.dll.cn import CnConfig
+    from epl.runtime.status import StatusWriter
+    from epl.runtime.process import identity_from_od, run_cn, setup_process
+    from appliances.common.node_cli import node_transport
 
     try:
         member_ids = tuple(int(n) for n in members.split(",") if n)
     except ValueError:
         raise click.BadParameter(f"{members!r} is not a list of node IDs like 240,1,2,3",
                                  param_hint="--members") from None
-    _setup(log_level, rt, cpu)
+    setup_process(log_level, rt, cpu)
     warm_up()  # numba kernels compiled/loaded before the first cycle, not in it
     process_data.register()
     od = process_data.object_dictionary()
@@ -71,7 +72,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     sub = bus.BusSubscriber(session, bus.Key.EVENTS, app.on_message)
     app.bus_stats = sub.stats
     app_status = StatusWriter(app_status_path(status_file), app.snapshot)
-    t = open_node_transport(kind, node_id, iface, member_ids, udp_base)
+    t = node_transport(kind, node_id, iface, member_ids, udp_base)
     cfg = CnConfig(node_id, cycle_us=cycle_us, identity=identity_from_od(od))
     hooks = CameraNodeHooks(app)
 

@@ -318,7 +318,7 @@ class CyclePhase:
 
 
 class CameraNodeHooks:
-    """The ``setup`` / ``idle`` hooks of epl.node.run_cn that attach the app to the CN.
+    """The ``setup`` / ``idle`` hooks of epl.runtime.process.run_cn that attach the app to the CN.
 
     After a step that changed the TPDO objects the PRes is re-packed at once: the CN sends the
     PRes it built beforehand, so without this a position would wait for one more PReq.

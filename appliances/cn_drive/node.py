@@ -1,7 +1,7 @@
 """The drive CN's application: the Drive model stepped once per POWERLINK cycle.
 
 The drive's cycle is the bus cycle (an ACOPOS synchronises its loops to the SoC):
-* a valid PReq (RD set, CN OPERATIONAL: CnBinding.on_rpdo_data) steps the Drive with that
+* a valid PReq (RD set, CN OPERATIONAL: CnDevice.on_rpdo_data) steps the Drive with that
   cycle's controlwords and targets; the TPDO values it leaves in the OD go out in the next PRes;
 * a cycle without one is an invalid step, noticed on the next SoC (a SoC with no valid PReq
   since the previous one), or, when no frame arrives at all (MN gone, cable cut, loss of SoC ->

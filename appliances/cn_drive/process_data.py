@@ -27,7 +27,7 @@ PRes (drive -> MN, TPDO), 43 octets::
     0x2005/2 DriveFlags_U8          bit 0 STO active, bit 1 STO wire stale (no signal from
                                     the safety relay), bit 2 command timeout (no valid PReq)
 
-The drive answers PReq k with the PRes built after PReq k-1 (the PRes leaves first, epl.cn),
+The drive answers PReq k with the PRes built after PReq k-1 (the PRes leaves first, epl.dll.cn),
 so a TPDO shows the drive's reaction to a command one cycle later.
 
 Parameters (SDO, not mapped) at 0x2010 Drive_Parameters_REC: CommandTimeoutCycles_U16
@@ -109,7 +109,7 @@ class DriveMirror:
     """The panel's view of the drive: the MN's mirror objects, by name, on the cyclic path.
 
     Reads and writes go straight to the MN dictionary's process image (``od.values``), as the
-    PDO plans do, so it costs a dict access per value; use it in MnBinding.on_process_data.
+    PDO plans do, so it costs a dict access per value; use it in MnDevice.on_process_data.
     """
 
     def __init__(self, od: object, mn_base: int = MN_BASE) -> None:

@@ -1,6 +1,6 @@
 """`python -m appliances.cn_io`: the distributed I/O (X20CP1382), POWERLINK CN 3.
 
-The stack's CN (epl.node.run_cn) with the process data of process_data.LAYOUT and the
+The stack's CN (epl.runtime.process.run_cn) with the process data of process_data.LAYOUT and the
 application of node.py: the PLC program (ball paths as valve sequences), the safety chain
 (E-stops -> relay -> STO wire + valve supply) and the outputs to the plant, on zenoh.
 """
@@ -22,11 +22,13 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     """Run the I/O node: valves, light, ball paths, E-stops and the safety relay."""
     from appliances.cn_io.node import STO_WIRE_SCHEMA, IoNode, RecordPublisher
     from appliances.cn_io.process_data import LAYOUT
-    from epl.cn import CnConfig
-    from epl.node import StatusWriter, _setup, identity_from_od, open_node_transport, run_cn
+    from epl.dll.cn import CnConfig
+    from epl.runtime.status import StatusWriter
+    from epl.runtime.process import identity_from_od, run_cn, setup_process
+    from appliances.common.node_cli import node_transport
 
     nodes = parse_members(members)
-    _setup(log_level, rt, cpu)
+    setup_process(log_level, rt, cpu)
     od = cn_dictionary(LAYOUT, cycle_us, loss_threshold)
     session = bus.open_session(listen=zenoh_listen or None, connect=zenoh_connect)
     wire = RecordPublisher(session, STO_WIRE_SCHEMA, "<qBBB", express=True)
@@ -48,7 +50,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
         w.start()
         status.append(w)
 
-    t = open_node_transport(kind, LAYOUT.node_id, iface, nodes, udp_base)
+    t = node_transport(kind, LAYOUT.node_id, iface, nodes, udp_base)
     cfg = CnConfig(LAYOUT.node_id, cycle_us=cycle_us, identity=identity_from_od(od))
     try:
         run_cn(t, cfg, duration=duration, status_file=status_file, od=od, setup=setup,

@@ -290,7 +290,7 @@ class IoProgram:
         self._scan(mono_ns())
 
     def on_rpdo(self) -> None:
-        """A valid PReq's RPDO is in the OD (CnBinding.on_rpdo_data)."""
+        """A valid PReq's RPDO is in the OD (CnDevice.on_rpdo_data)."""
         v, k = self.v, self.k
         now = mono_ns()
         self.stats.valid_rpdo += 1

@@ -1,4 +1,4 @@
-"""What every CN appliance's command line shares: epl.node's options, the segment members,
+"""What every CN appliance's command line shares: the shared node options, the segment members,
 the loss threshold, the zenoh endpoints; and the dictionary built from the appliance's layout.
 """
 from __future__ import annotations
@@ -8,7 +8,7 @@ from typing import Callable
 import click
 
 from appliances.common import bus
-from epl.node import common
+from appliances.common.node_cli import node_options
 from epl.od import ObjectDictionary
 from epl.pdo_layout import CnPdoLayout
 
@@ -30,9 +30,9 @@ def app_status_path(status_file: str | None) -> str | None:
 
 
 def cn_app_options(fn: Callable) -> Callable:
-    """epl.node's common options + --members, --loss-threshold, --zenoh-connect/-listen."""
+    """the shared node options (node_cli) + --members, --loss-threshold, --zenoh-connect/-listen."""
     for opt in reversed([
-        common,
+        node_options,
         click.option("--members", default="240,1,2,3", show_default=True,
                      help="--transport udp: the segment's node IDs"),
         click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,

@@ -1,6 +1,6 @@
 """`python -m appliances.mn_panel`: the panel, POWERLINK MN 240, with its application (CELL.md §1).
 
-Accepts everything `python -m epl.node mn` does (so `eplcell up` starts it unchanged) plus the
+Accepts everything `python -m epltools.bare_node mn` does (so `eplcell up` starts it unchanged) plus the
 panel's own options. No zenoh: the panel talks POWERLINK and Modbus/TCP only, so it has no
 --zenoh-connect (CELL.md §1 lists no zenoh link for it).
 """
@@ -12,8 +12,9 @@ import click
 
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source
-from epl.mn import MnConfig
-from epl.node import _setup, cn_specs_from_od, common, open_node_transport, run_mn
+from epl.dll.mn import MnConfig
+from epl.runtime.process import cn_specs_from_od, run_mn, setup_process
+from appliances.common.node_cli import node_options, node_transport
 
 log = logging.getLogger("mn_panel")
 SPEEDS = {"low": 0, "medium": 1, "high": 2}
@@ -30,7 +31,7 @@ def _nodes(text: str) -> tuple[int, ...]:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@common
+@node_options
 @click.option("--cns", default="1,2,3", show_default=True, help="node IDs of the CNs")
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
               help="override 0x1F92 for every CN")
@@ -61,7 +62,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
          pres_timeout_us, loss_threshold, control, source, path_, speed, light, modbus_host,
          modbus_port, pres_spin_us, hmi_host, hmi_port, hmi_token_file) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
-    _setup(log_level, rt, cpu)
+    setup_process(log_level, rt, cpu)
     nodes = _nodes(cns)
     if modbus_host is None:
         from appliances.mn_panel.modbus_server import default_host
@@ -89,7 +90,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
             app.start_hmi(hmi_host, hmi_port, hmi_token_file)
         except OSError as exc:
             raise click.ClickException(f"--hmi-token-file: {exc}")
-    t = open_node_transport(kind, 240, iface, (240, *nodes), udp_base)
+    t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
     app.start_status(status_file)
     try:
         run_mn(app.wrap_transport(t), cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us, pres_spin_us=pres_spin_us),

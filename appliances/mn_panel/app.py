@@ -4,7 +4,7 @@ the app status file. ``python -m appliances.mn_panel`` (``__main__``) is a thin 
 Threads: the MN's cycle (the control loop runs inside it, in on_process_data); the Modbus/TCP
 server (its own thread and asyncio loop; the cycle only reads its latest result, one tuple);
 the status writer (``mn_panel.app.json`` next to the status file, 4 times a second: statistics
-and OD status figures are computed there, never in the cycle); the control socket (epl.node).
+and OD status figures are computed there, never in the cycle); the control socket (epl.runtime.control).
 The panel needs no zenoh session: everything it exchanges goes over POWERLINK and Modbus/TCP
 (the HMI reads the MN's dictionary through the control socket).
 """
@@ -21,9 +21,9 @@ from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.latency import LatencyRecorder, PreqStamper
 from appliances.mn_panel.objects import Source, panel_entries, status_key
 from appliances.mn_panel.peers import Peer, configure_mirrors, load_peers, mirror_entries
-from epl.binding import MnBinding
-from epl.mn import ManagingNode
-from epl.node import StatusWriter
+from epl.device import MnDevice
+from epl.dll.mn import ManagingNode
+from epl.runtime.status import StatusWriter
 from epl.od import ObjectDictionary
 from epl.profiles import node_profile
 from epl.transport.base import Transport
@@ -67,7 +67,7 @@ class PanelApp:
         self.loop: PanelLoop | None = None
         self.mn: ManagingNode | None = None
         self._status: StatusWriter | None = None
-        self.binding: MnBinding | None = None
+        self.binding: MnDevice | None = None
         self.hmi: Any = None  # HMI (issue 9): appliances.mn_panel.hmi.server.HmiServer
 
     def build_od(self, cycle_us: int) -> ObjectDictionary:
@@ -85,7 +85,7 @@ class PanelApp:
 
         self.server = VisionModbusServer(self.cfg.modbus_host, self.cfg.modbus_port).start()
 
-    def setup(self, mn: ManagingNode, binding: MnBinding | None) -> None:
+    def setup(self, mn: ManagingNode, binding: MnDevice | None) -> None:
         assert binding is not None
         self.mn = mn
         self.binding = binding  # HMI (issue 9): its SDO client sets the camera's LDSI preset

@@ -47,9 +47,9 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
     from appliances.common.modbus_map import BlobStatus
     from appliances.mn_panel.objects import Source, cmd_key
     from appliances.mn_panel.peers import ROLES
-    from epl.binding import MnBinding
-    from epl.mn import ManagingNode, MnConfig
-    from epl.node import cn_specs_from_od
+    from epl.device import MnDevice
+    from epl.dll.mn import ManagingNode, MnConfig
+    from epl.runtime.process import cn_specs_from_od
     from epl.pdo import TxPdo
     from epl.transport.memory import MemoryHub
 
@@ -57,7 +57,7 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
     od = app.build_od(1000)
     hub = MemoryHub()
     mn = ManagingNode(hub.attach(240), cn_specs_from_od(od, (1, 2, 3)), MnConfig())
-    binding = MnBinding(mn, od)
+    binding = MnDevice(mn, od)
     app.setup(mn, binding)
     loop = app.loop
     assert loop is not None

@@ -14,7 +14,7 @@ age, clients) are computed when read. Requests to a unit other than UNIT_ID get 
 target failed to respond), as Modbus/TCP gateways answer for a device that is not there.
 
 Addresses: in UDP (loopback) mode 127.0.0.1:5020; in namespaces the panel's own address
-(`epl.netns.node_ipv4(240)` = 192.168.100.240), see `default_host()`.
+(`epltools.netns.node_ipv4(240)` = 192.168.100.240), see `default_host()`.
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def default_host(netns: bool) -> str:
     """Where the panel listens: loopback in UDP mode, its segment address in namespaces."""
     if netns:
         from epl.constants import NODE_MN
-        from epl.netns import node_ipv4
+        from epltools.netns import node_ipv4
 
         return node_ipv4(NODE_MN)
     return "127.0.0.1"

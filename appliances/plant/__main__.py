@@ -49,7 +49,7 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
 
     warm_up()
     if rt:  # before zenoh starts its threads: they inherit the policy
-        from epl.rt import apply_realtime
+        from epl.runtime.realtime import apply_realtime
 
         click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
     session = bus.open_session(listen=listen, connect=connect)

@@ -48,7 +48,7 @@ def main(connect: list[str], modbus_host: str, modbus_port: int, unit_id: int, d
 
     from appliances.vision_pc.modbus_client import PanelLink
     from appliances.vision_pc.process import VisionProcess
-    from epl.node import StatusWriter
+    from epl.runtime.status import StatusWriter
 
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s vision_pc %(levelname)s %(message)s")
     cv2.setNumThreads(1)  # 2 shared cores: OpenCV's worker threads only add contention

@@ -4,7 +4,7 @@ Addressing (DS 301 §4.6.1.1). Multicast frames go to the C_DLL_MULTICAST_* MACs
 :class:`~epl.transport.base.Group`; the socket joins them with PACKET_ADD_MEMBERSHIP so a real NIC
 passes them. A unicast frame (PReq to a CN, ASnd to one node) goes to the node's MAC. The cell's
 scheme gives node N the locally administered unicast MAC ``02:45:50:4C:00:NN`` (octets 1-3 spell
-"EPL"; :func:`node_mac`), which :mod:`epl.netns` sets on every node's interface. On other
+"EPL"; :func:`node_mac`), which :mod:`epltools.netns` sets on every node's interface. On other
 interfaces (a container with its own MAC) the transport *learns* a node's MAC from the frames it
 hears, as an MN learns a CN's from its IdentResponse: a source MAC outside the scheme is bound to
 the frame's Source octet. Frames are sent with the interface's own MAC as source.
@@ -392,7 +392,7 @@ class Captured:
 class RawCapture(Pollable):
     """Every 0x88AB frame on `ifname` (None: on all interfaces of the namespace), in and out.
 
-    ``ingress_only`` and ``exclude`` let a capture in the bridge namespace of :mod:`epl.netns` see
+    ``ingress_only`` and ``exclude`` let a capture in the bridge namespace of :mod:`epltools.netns` see
     each frame of the segment exactly once: as it enters the bridge from its sender's port.
     """
 

@@ -11,13 +11,13 @@ import click
 
 #: benchmark name -> module defining a click command `command`
 BENCHES: dict[str, str] = {
-    "codec": "epl.bench",
+    "codec": "epltools.bench.codec",
     "segment": "eplcell.bench_segment",
     "plant": "appliances.plant.bench",
     "drive": "appliances.cn_drive.bench",
-    "latency": "epl.analysis.bench",
-    "transport": "epl.transport.bench",
-    "pdo": "epl.pdo",
+    "latency": "epltools.bench.latency",
+    "transport": "epltools.bench.transport",
+    "pdo": "epltools.bench.pdo",
     "ldsi": "appliances.cn_camera.bench",
     "tracker": "appliances.cn_camera.bench_tracker",
     "vision": "appliances.vision_pc.bench",

@@ -20,7 +20,7 @@ def command(file: str, as_json: bool, plot_path: str | None, cycle_us: float | N
     FILE is a pcap or pcapng capture (tshark/tcpdump/eplcell), raw POWERLINK (EtherType
     0x88AB) or POWERLINK/UDP (port 3819); Ethernet and Linux cooked (SLL/SLL2) link types.
     """
-    from epl.analysis import CaptureError, NoPowerlinkError, analyse
+    from epltools.analysis import CaptureError, NoPowerlinkError, analyse
 
     try:
         report = analyse(file, cycle_us)
@@ -29,7 +29,7 @@ def command(file: str, as_json: bool, plot_path: str | None, cycle_us: float | N
     except (CaptureError, NoPowerlinkError) as exc:
         raise click.ClickException(f"{file}: {exc}") from None
     if plot_path:
-        from epl.analysis.plot import plot
+        from epltools.analysis.plot import plot
 
         try:
             plot(report, plot_path)

@@ -51,7 +51,7 @@ def _type_of(node: int, index: int, sub: int, given: str | None) -> DataType:
 
 
 def _call(run_dir: str | None, req: dict) -> dict:
-    from epl.control import request
+    from epl.runtime.control import request
 
     try:
         reply = request(find_control(run_dir), req)

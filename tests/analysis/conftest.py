@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from epl import frames as F
-from epl.analysis import synth
+from epltools.analysis import synth
 from epl.constants import NMTState
 
 CYCLES = 3000

@@ -6,9 +6,9 @@ import struct
 import numpy as np
 import pytest
 
-from epl.analysis import CaptureError, NoPowerlinkError, analyse, synth
-from epl.analysis.capture import read_capture
-from epl.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, KIND_UDP, locate
+from epltools.analysis import CaptureError, NoPowerlinkError, analyse, synth
+from epltools.analysis.capture import read_capture
+from epltools.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, KIND_UDP, locate
 
 T0 = 1_700_000_000_123_456_789
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epl.analysis import analyse, synth
-from epl.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2
+from epltools.analysis import analyse, synth
+from epltools.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2
 
 from .conftest import STATES, UNSOLICITED_NODE, expected, scenario, summary
 

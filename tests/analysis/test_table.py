@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from epl import frames as F
-from epl.analysis.table import hot_valid
+from epltools.analysis.table import hot_valid
 
 _near = st.one_of(st.integers(0, 0xFFFF), st.integers(0, 40), st.integers(1480, 1500))
 

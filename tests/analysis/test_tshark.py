@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from epl.analysis import analyse, synth
-from epl.analysis.link import LINKTYPE_LINUX_SLL
+from epltools.analysis import analyse, synth
+from epltools.analysis.link import LINKTYPE_LINUX_SLL
 
 from .conftest import expected
 

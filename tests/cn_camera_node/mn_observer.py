@@ -1,7 +1,7 @@
 """A bare MN with the camera's mirror (0x2100/0x2101) that logs what CN 1's PRes carries.
 
 Run by the integration test as its own process (so the test's own work never delays the
-cycle): the stack's MN runner with a MnBinding over the MN profile extended by the camera's
+cycle): the stack's MN runner with a MnDevice over the MN profile extended by the camera's
 LAYOUT, a control socket for `eplcell sdo`, and one line per cycle in which the camera's
 values changed::
 
@@ -19,19 +19,20 @@ import click
 
 from appliances.cn_camera import process_data as pd
 from epl.clock import now_ns
-from epl.mn import MnConfig
-from epl.node import _setup, cn_specs_from_od, common, open_node_transport, run_mn
+from epl.dll.mn import MnConfig
+from epl.runtime.process import cn_specs_from_od, open_node_transport, run_mn, setup_process
+from appliances.common.node_cli import node_options
 from epl.profiles import node_profile
 
 
 @click.command()
-@common
+@node_options
 @click.option("--control", type=click.Path(dir_okay=False), required=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True)
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None)
 def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, control,
          out, pres_timeout_us) -> None:
-    _setup(log_level, rt, cpu)
+    setup_process(log_level, rt, cpu)
     od = node_profile("mn").extended(pd.LAYOUT.mn_entries(pd.MN_BASE)).object_dictionary()
     od.set(0x1006, 0, cycle_us)
     if pres_timeout_us is not None:

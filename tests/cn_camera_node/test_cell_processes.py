@@ -38,7 +38,7 @@ from appliances.common.bus import OUTPUTS_DTYPE, Key
 from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
 from epl.clock import now_ns
 from epl.constants import SdoAbortCode as A
-from epl.control import request
+from epl.runtime.control import request
 
 ROOT = Path(__file__).resolve().parents[2]
 UDP_BASE = "127.0.11.0"

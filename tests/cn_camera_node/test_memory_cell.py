@@ -13,13 +13,13 @@ from appliances.cn_camera import params as P
 from appliances.cn_camera import process_data as pd
 from appliances.cn_camera.node import CameraApp, CameraNodeHooks, warm_up
 from appliances.cn_camera.presets import PRESETS
-from epl.binding import CnBinding, MnBinding
+from epl.device import CnDevice, MnDevice
 from epl.clock import now_ns
-from epl.cn import CnConfig, ControlledNode
+from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState as S
 from epl.constants import SdoAbortCode as A
-from epl.mn import CnSpec, ManagingNode, MnConfig
-from epl.node import identity_from_od
+from epl.dll.mn import CnSpec, ManagingNode, MnConfig
+from epl.runtime.process import identity_from_od
 from epl.od import DataType, encode_value
 from epl.profiles import node_profile
 from epl.sdo.errors import SdoAbortError
@@ -61,7 +61,7 @@ def cell(stream):
     cn_od.set(0x1006, 0, CYCLE_US)
     cn = ControlledNode(hub.attach(1), CnConfig(1, cycle_us=CYCLE_US,
                                                 identity=identity_from_od(cn_od)))
-    binding_cn = CnBinding(cn, cn_od)
+    binding_cn = CnDevice(cn, cn_od)
     app = CameraApp(cn_od)
     hooks = CameraNodeHooks(app)
     hooks.setup(cn, binding_cn)
@@ -70,7 +70,7 @@ def cell(stream):
     pd.LAYOUT.configure_mn(mn_od, 0, pd.MN_BASE)  # channel 0: CN 1 in the MN's profile
     mn = ManagingNode(hub.attach(240), [CnSpec(1, pres_timeout_us=3000)],
                       MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5))
-    binding = MnBinding(mn, mn_od)
+    binding = MnDevice(mn, mn_od)
     stop = threading.Event()
 
     def cn_loop() -> None:

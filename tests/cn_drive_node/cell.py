@@ -1,5 +1,5 @@
 """Real processes: the plant, cn_drive and cn_io over POWERLINK/UDP (base 127.0.12.0) with an
-in-process MN (MnBinding + harness.Panel) — for the integration test and the E-stop bench.
+in-process MN (MnDevice + harness.Panel) — for the integration test and the E-stop bench.
 
 `python -m tests.cn_drive_node.cell --runs 5 --json` measures the E-stop: press (the plant's
 button sample that opened the relay) -> relay open (cn_io) -> STO seen by the drive -> enable removal in the PRes
@@ -20,9 +20,9 @@ from pathlib import Path
 import click
 
 from appliances.common import bus
-from epl.binding import MnBinding
-from epl.mn import CnSpec, ManagingNode, MnConfig
-from epl.node import open_node_transport
+from epl.device import MnDevice
+from epl.dll.mn import CnSpec, ManagingNode, MnConfig
+from epl.runtime.process import open_node_transport
 from tests.cn_drive_node.harness import Panel, mn_dictionary, sine
 
 UDP_BASE = "127.0.12.0"
@@ -82,7 +82,7 @@ class Cell:
             open_node_transport("udp", 240, None, (240, 2, 3), UDP_BASE),
             [CnSpec(n, pres_timeout_us=max(400, self.cycle_us // 2)) for n in (2, 3)],
             MnConfig(cycle_us=self.cycle_us))
-        self.binding = MnBinding(self.mn, od)
+        self.binding = MnDevice(self.mn, od)
         self.panel = Panel(od)
         self.panel.motion = sine(0.2, 0.5)
         self.binding.on_process_data.append(self.panel.on_cycle)

@@ -37,7 +37,7 @@ def mn_dictionary(drive: bool = True, io: bool = True) -> ObjectDictionary:
         ([(ipd.LAYOUT, ipd.MN_BASE)] if io else [])
     entries = [e for lay, base in layouts for e in lay.mn_entries(base)]
     od = node_profile("mn").extended(entries).object_dictionary()
-    # MnBinding looks at channels 0..len(cns)-1 only: put our CNs there
+    # MnDevice looks at channels 0..len(cns)-1 only: put our CNs there
     for ch in range(3):
         od.set(0x1400 + ch, 1, 0)
         od.set(0x1800 + ch, 1, 0)
@@ -67,7 +67,7 @@ class Sample:
 
 
 class Panel:
-    """Per-cycle logic of a panel (MnBinding.on_process_data)."""
+    """Per-cycle logic of a panel (MnDevice.on_process_data)."""
 
     def __init__(self, od: ObjectDictionary, *, drive: bool = True, io: bool = True,
                  keep: int = 200_000) -> None:

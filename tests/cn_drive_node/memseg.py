@@ -1,4 +1,4 @@
-"""An in-memory segment: MN (MnBinding + Panel) and the drive and/or I/O CN with their real
+"""An in-memory segment: MN (MnDevice + Panel) and the drive and/or I/O CN with their real
 bindings and applications, each node loop on its own thread (epl.transport.memory.MemoryHub)."""
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from appliances.cn_drive import process_data as dpd
 from appliances.cn_drive.node import DriveNode, StoWire
 from appliances.cn_io import process_data as ipd
 from appliances.cn_io.node import IoNode
-from epl.binding import CnBinding, MnBinding
-from epl.cn import CnConfig, ControlledNode
+from epl.device import CnDevice, MnDevice
+from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState
-from epl.mn import CnSpec, ManagingNode, MnConfig
+from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.profiles import node_profile
 from epl.transport.memory import MemoryHub
 from tests.cn_drive_node.harness import Panel, mn_dictionary
@@ -54,7 +54,7 @@ class MemorySegment:
         self.mn = ManagingNode(self.hub.attach(240),
                                [CnSpec(n, pres_timeout_us=cycle_us // 2) for n in nodes],
                                MnConfig(cycle_us=cycle_us, boot_listen_ms=5))
-        self.binding = MnBinding(self.mn, self.mn_od)
+        self.binding = MnDevice(self.mn, self.mn_od)
         self.panel = Panel(self.mn_od, drive=drive, io=io)
         self.binding.on_process_data.append(self.panel.on_cycle)
         self.threads.append(threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
@@ -76,7 +76,7 @@ class MemorySegment:
         cn = ControlledNode(self.hub.attach(layout.node_id),
                             CnConfig(layout.node_id, cycle_us=self.cycle_us))
         self.cns[layout.node_id] = cn
-        return cn, CnBinding(cn, od), od
+        return cn, CnDevice(cn, od), od
 
     def _loop(self, cn: ControlledNode, idle: Callable) -> None:
         def run() -> None:

@@ -1,4 +1,4 @@
-"""MnBinding.process_after: the application's step runs inside the cycle, right after one CN's
+"""MnDevice.process_after: the application's step runs inside the cycle, right after one CN's
 slot, so the PReqs that follow carry its result in the same cycle (the panel uses it for the
 camera -> drive path)."""
 from __future__ import annotations

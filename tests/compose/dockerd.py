@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from epl import netns
+from epltools import netns
 
 CACHE_DIR = Path(os.environ.get("EPLCELL_TEST_CACHE", "/var/cache/eplcell-test"))
 NETNS_PREFIX = "compose"

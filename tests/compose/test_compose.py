@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from epl.pcap import read_pcap
+from epltools.pcap import read_pcap
 from tests.compose.dockerd import CACHE_DIR, Dockerd, DockerUnavailable, run
 
 REPO = Path(__file__).resolve().parents[2]

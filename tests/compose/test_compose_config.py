@@ -123,7 +123,7 @@ def _lonely_cn_status(tmp_path: Path, nid: int) -> Path:
     """The status file a real CN writes (UDP on loopback, a node ID no other test uses, no MN:
     it never leaves NOT_ACTIVE), after a short run."""
     path = tmp_path / f"cn{nid}.json"
-    subprocess.run([sys.executable, "-m", "epl.node", "cn", "--transport", "udp", "--duration",
+    subprocess.run([sys.executable, "-m", "epltools.bare_node", "cn", "--transport", "udp", "--duration",
                     "0.5", "--status-file", str(path), "--log-level", "warning", "--node-id",
                     str(nid), "--members", f"240,{nid}"],
                    check=True, timeout=60, cwd=REPO, capture_output=True)

@@ -6,7 +6,7 @@ import json
 
 from click.testing import CliRunner
 
-from epl.bench import CYCLIC, FRAMES, command
+from epltools.bench.codec import CYCLIC, FRAMES, command
 
 
 def test_bench_codec_json_has_every_frame_type_and_the_target() -> None:

@@ -37,7 +37,7 @@ from epl.constants import (
     SdoSegmentation,
 )
 from epl.frames import encode_padded, IdentResponse, NMTCommand, PReq, PRes, Sdo, SdoCommand, SoA, SoC
-from epl.pcap import PcapWriter
+from epltools.pcap import PcapWriter
 from tests.epl import frame_strategies as fs
 
 TSHARK = shutil.which("tshark")
@@ -410,7 +410,7 @@ def frames() -> list[epl.Frame]:
 
 
 def test_every_frame_type_reads_back_in_wireshark_over_ethernet(frames, tmp_path) -> None:
-    pcap = tmp_path / "epl.pcap"
+    pcap = tmp_path / "epltools.pcap"
     write_pcap(pcap, [ethernet(f) for f in frames])
     check_capture(pcap, frames, udp_encap=False)
 

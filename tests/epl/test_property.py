@@ -29,7 +29,7 @@ from scapy.packet import NoPayload, Packet
 import epl
 from epl.constants import MessageType
 from epl.frames import encode_padded
-from epl.scapy_layers import EPL
+from epltools.scapy_layers import EPL
 from tests.epl.frame_strategies import BY_TYPE, any_frame, sample
 from tests.epl.frame_strategies import u8 as fs_u8
 

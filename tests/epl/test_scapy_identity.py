@@ -14,7 +14,7 @@ from scapy.layers.l2 import Ether
 
 import epl
 from epl.constants import ETH_MIN_FRAME, MAC_ASND, UDP_PORT_EPL
-from epl.scapy_layers import EPL, from_frame, to_values
+from epltools.scapy_layers import EPL, from_frame, to_values
 from tests.epl.frame_strategies import BY_TYPE
 
 SETTINGS = settings(max_examples=100, deadline=None, derandomize=True,
@@ -85,7 +85,7 @@ def test_udp_binding_works_in_both_directions() -> None:
 
 
 def test_building_a_stack_fills_in_the_dispatch_fields() -> None:
-    from epl.scapy_layers import EPLASnd, EPLSoA, EPLStatusResponse
+    from epltools.scapy_layers import EPLASnd, EPLSoA, EPLStatusResponse
 
     assert bytes(EPL() / EPLSoA())[0] == 0x05
     assert bytes(EPL() / EPLASnd() / EPLStatusResponse())[3] == 0x02

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from epl.node import StatusWriter
+from epl.runtime.status import StatusWriter
 
 
 def test_stop_joins_the_thread_before_its_last_write(tmp_path):

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from epl.analysis.capture import read_capture
-from epl.analysis.link import locate
-from epl.analysis.table import PREQ, PRES, SOC, build
+from epltools.analysis.capture import read_capture
+from epltools.analysis.link import locate
+from epltools.analysis.table import PREQ, PRES, SOC, build
 from eplcell import fault as F
 from eplcell.cell import Cell, can_use_netns
 

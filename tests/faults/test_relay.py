@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from epl.netns import Segment, netns_unavailable_reason
+from epltools.netns import Segment, netns_unavailable_reason
 from epl.transport.raw import RawTransport
 from eplcell import fault as F
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from epl.control import request
+from epl.runtime.control import request
 from tests.hmi.cell import HmiCell, wait_for
 
 CHROMIUM = "/usr/bin/chromium"

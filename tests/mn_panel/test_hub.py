@@ -23,11 +23,11 @@ from appliances.cn_io.node import IoNode
 from appliances.cn_io.safety import RelayState
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source, cmd_key, status_key
-from epl.binding import CnBinding, MnBinding
+from epl.device import CnDevice, MnDevice
 from epl.clock import now_ns
-from epl.cn import CnConfig, ControlledNode
-from epl.mn import ManagingNode, MnConfig
-from epl.node import cn_specs_from_od, identity_from_od
+from epl.dll.cn import CnConfig, ControlledNode
+from epl.dll.mn import ManagingNode, MnConfig
+from epl.runtime.process import cn_specs_from_od, identity_from_od
 from epl.transport.memory import MemoryHub
 
 CYCLE_US = 4000  # in-process threads share the GIL: a relaxed cycle (as tests/cn_drive_node)
@@ -64,7 +64,7 @@ class Segment:
         self.t = self.app.wrap_transport(self.hub.attach(240))
         self.mn = ManagingNode(self.t, cn_specs_from_od(self.od, (2, 3)),
                                MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5))
-        self.app.setup(self.mn, MnBinding(self.mn, self.od))
+        self.app.setup(self.mn, MnDevice(self.mn, self.od))
         self.threads.append(threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
                                              daemon=True))
         # the plant's button sampler: both E-stops released, reset button not pressed
@@ -76,7 +76,7 @@ class Segment:
         od.set(0x1006, 0, CYCLE_US)
         cn = ControlledNode(self.hub.attach(peer.node_id), CnConfig(
             peer.node_id, cycle_us=CYCLE_US, identity=identity_from_od(od)))
-        return cn, CnBinding(cn, od), od
+        return cn, CnDevice(cn, od), od
 
     def _loop(self, cn: ControlledNode, idle) -> None:
         def run() -> None:

@@ -1,6 +1,6 @@
 """The panel as a real process: MN 240 over UDP (base 127.0.13.0) with three CN processes, its
 Modbus/TCP server fed by a real client, steered by SDO through the control socket, its figures
-in mn_panel.app.json. The CNs are the stack's bare CNs (epl.node cn), so no plant is needed:
+in mn_panel.app.json. The CNs are the stack's bare CNs (epltools.bare_node cn), so no plant is needed:
 the drive never enables, and the test checks what the panel itself does (boot, source select,
 IK target, PReq stamp, status); the enable chain with the real CN applications is test_hub's."""
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pymodbus.client import ModbusTcpClient
 from appliances.common.modbus_map import RESULT, BlobStatus
 from appliances.mn_panel.objects import Source, cmd_key, status_key
 from epl.clock import now_ns
-from epl.control import request
+from epl.runtime.control import request
 
 BASE = "127.0.13.0"
 
@@ -62,7 +62,7 @@ def test_panel_process_boots_takes_frame_results_and_reports(tmp_path: Path) -> 
     sock = tmp_path / "mn_panel.sock"
     status = tmp_path / "mn_panel.status.json"
     common = ["--transport", "udp", "--udp-base", BASE, "--cycle-us", "2000", "--duration", "40"]
-    procs = [subprocess.Popen([sys.executable, "-m", "epl.node", "cn", "--node-id", str(n),
+    procs = [subprocess.Popen([sys.executable, "-m", "epltools.bare_node", "cn", "--node-id", str(n),
                                "--members", "240,1,2,3", *common],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for n in (1, 2, 3)]

@@ -15,13 +15,13 @@ from epl.pdo import (
     MappingEntry,
     RxPdo,
     TxPdo,
-    benchmark,
     configure_mapping,
     mapping_entries,
     mapping_writes,
 )
 from epl.profiles import DeviceIdentity, cn_communication
 from epl.sdo.errors import SdoAbortError
+from epltools.bench.pdo import benchmark
 
 T = DataType
 APP = [

@@ -10,7 +10,7 @@ from sdo_loop import Wire, cn_od
 
 from epl import frames as fr
 from epl.od import Access, DataType, var
-from epl.pcap import PcapWriter
+from epltools.pcap import PcapWriter
 
 pytestmark = pytest.mark.skipif(shutil.which("tshark") is None, reason="needs tshark")
 

@@ -6,10 +6,11 @@ import time
 
 import pytest
 
-from epl.cn import CnConfig, ControlledNode
+from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState as S
-from epl.mn import CnBoot, CnSpec, ManagingNode, MnConfig
-from epl.nmt import CN_TABLE, MN_TABLE, NmtEvent as E, ThresholdCounter, cn_state_machine
+from epl.dll.mn import CnBoot, CnSpec, ManagingNode, MnConfig
+from epl.dll.errors import ThresholdCounter
+from epl.nmt import CN_TABLE, MN_TABLE, NmtEvent as E, cn_state_machine
 from epl.transport.memory import MemoryHub
 
 CN_PATH = [

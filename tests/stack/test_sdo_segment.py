@@ -10,7 +10,7 @@ import time
 import pytest
 
 from epl.constants import SdoAbortCode
-from epl.control import request
+from epl.runtime.control import request
 from eplcell.cell import Cell, can_use_netns
 
 from .test_segment import all_operational, wait_for

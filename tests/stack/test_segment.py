@@ -12,7 +12,7 @@ import pytest
 
 import epl
 from epl.constants import NMTState
-from epl.pcap import read_pcap
+from epltools.pcap import read_pcap
 from eplcell.cell import Cell, can_use_netns
 
 pytestmark = pytest.mark.skipif(can_use_netns() is not None,

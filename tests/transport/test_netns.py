@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from epl import netns
-from epl.netns import Segment, cleanup_stale
+from epltools import netns
+from epltools.netns import Segment, cleanup_stale
 
 pytestmark = pytest.mark.netns
 ROOT = Path(__file__).resolve().parents[2]
@@ -140,7 +140,7 @@ def _ready_then_sleep(ready) -> None:
 USER = textwrap.dedent(
     """
     import sys, time
-    from epl.netns import Segment
+    from epltools.netns import Segment
     with Segment(nodes=(240, 1), prefix=sys.argv[1]) as seg:
         sleeper = seg.popen(1, ["sleep", "60"])
         print(seg.run_id, sleeper.pid, flush=True)

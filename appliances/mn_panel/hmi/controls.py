@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mn_panel.hmi")
 SDO_TIMEOUT_S = 5.0
-#: a transfer cut by a CN reboot is tried again, as epl.control does
+#: a transfer cut by a CN reboot is tried again, as epl.runtime.control does
 SDO_ATTEMPTS = 3
 CAMERA_NODE = 1
 LDSI_PRESET_INDEX = 0x2010  # appliances.cn_camera.params.PRESET_INDEX

@@ -19,10 +19,11 @@ from typing import Callable, Protocol
 from epl import frames as fr
 from epl.clock import mono_ns
 from epl.constants import MessageType, NMTState, RequestedServiceId
-from epl.nmt import COMMAND_EVENTS, NmtEvent, ThresholdCounter, Transition, cn_state_machine
+from epl.dll.errors import ThresholdCounter
+from epl.nmt import COMMAND_EVENTS, NmtEvent, Transition, cn_state_machine
 from epl.transport.base import Group, Transport
 
-log = logging.getLogger("epl.cn")
+log = logging.getLogger("epl.dll.cn")
 
 S = NMTState
 _ISOCHRONOUS = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL, S.STOPPED})

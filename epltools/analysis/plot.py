@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from epl.analysis.report import LatencyReport
+from epltools.analysis.report import LatencyReport
 from epl.constants import node_name
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from epl import frames as F
-from epl.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2
+from epltools.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2
 from epl.constants import (
     ETH_MIN_FRAME,
     ETHERTYPE_EPL,

@@ -1,6 +1,6 @@
 """Capture files (classic pcap and pcapng) read whole into one buffer plus per-record arrays.
 
-The analysis is vectorised, so instead of yielding records one by one (as `epl.pcap.read_pcap`
+The analysis is vectorised, so instead of yielding records one by one (as `epltools.pcap.read_pcap`
 does for replay) this reader walks the record headers once in a tight loop that only follows
 the length fields, then gathers timestamps, lengths and link types with numpy. The packet bytes
 stay where they are in the file buffer; later passes index into it.

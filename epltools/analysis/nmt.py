@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epl.analysis.table import PREQ, SOURCE_NAMES, FrameTable, NmtCommandSeen, status_source
+from epltools.analysis.table import PREQ, SOURCE_NAMES, FrameTable, NmtCommandSeen, status_source
 from epl.constants import NMTState, NodeId
 
 _STATE_NAMES = {int(s): s.name for s in NMTState}

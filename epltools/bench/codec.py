@@ -90,7 +90,7 @@ def measure(scapy: bool = True, calls: int = 200, batches: int = 200,
     results: dict[str, dict] = {}
     buf = bytearray(1500)
     if scapy:
-        from epl.scapy_layers import EPL, from_frame
+        from epltools.scapy_layers import EPL, from_frame
     for name, frame in FRAMES.items():
         raw = frame.encode()
         decode = epl.decode

@@ -19,17 +19,17 @@ import socket
 import threading
 from typing import Any
 
-from epl.binding import MnBinding
+from epl.device import MnDevice
 from epl.sdo.errors import SdoAbortError, SdoConnectionClosed
 
-log = logging.getLogger("epl.control")
+log = logging.getLogger("epl.runtime.control")
 SDO_TIMEOUT_S = 5.0
 #: a transfer cut by a CN reboot (connection closed) is tried again this often in all
 SDO_ATTEMPTS = 3
 
 
 class ControlServer(threading.Thread):
-    def __init__(self, path: str, binding: MnBinding) -> None:
+    def __init__(self, path: str, binding: MnDevice) -> None:
         super().__init__(daemon=True, name="control")
         self.path, self.binding = path, binding
         if os.path.exists(path):

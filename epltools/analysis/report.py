@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from epl.analysis import capture as cap_mod
-from epl.analysis import link, table
-from epl.analysis.cycles import CycleFigures, cycle_figures, poll_figures
-from epl.analysis.nmt import NodeTimeline, timelines
-from epl.analysis.stats import Summary
+from epltools.analysis import capture as cap_mod
+from epltools.analysis import link, table
+from epltools.analysis.cycles import CycleFigures, cycle_figures, poll_figures
+from epltools.analysis.nmt import NodeTimeline, timelines
+from epltools.analysis.stats import Summary
 from epl.constants import MessageType, NodeId, ServiceId, node_name
 
 

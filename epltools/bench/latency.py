@@ -24,7 +24,7 @@ import click
 @click.option("--json", "as_json", is_flag=True)
 def command(cycles: int, cns: int, runs: int, keep: str | None, as_json: bool) -> None:
     """Time `eplcell latency`'s analysis over a synthetic capture."""
-    from epl.analysis import analyse, synth
+    from epltools.analysis import analyse, synth
     from epl.constants import NMTState
 
     with tempfile.TemporaryDirectory(prefix="latency-bench-") as tmp:

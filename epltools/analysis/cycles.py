@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epl.analysis.stats import Summary
-from epl.analysis.table import ASND, PREQ, PRES, SOA, SOC, FrameTable
+from epltools.analysis.stats import Summary
+from epltools.analysis.table import ASND, PREQ, PRES, SOA, SOC, FrameTable
 
 _US = 1e-3  # ns -> µs
 

@@ -31,12 +31,13 @@ from typing import Callable
 from epl import frames as fr
 from epl.clock import mono_ns, now_ns
 from epl.constants import MessageType, NMTCommandId, NMTState, RequestedServiceId
-from epl.nmt import NmtEvent, ThresholdCounter, Transition, mn_state_machine
-from epl.ring import SampleRing
-from epl.rt import sleep_until
+from epl.dll.errors import ThresholdCounter
+from epl.nmt import NmtEvent, Transition, mn_state_machine
+from epl.dll.ring import SampleRing
+from epl.dll.timer import sleep_until
 from epl.transport.base import Group, Transport
 
-log = logging.getLogger("epl.mn")
+log = logging.getLogger("epl.dll.mn")
 S = NMTState
 _PREQ_HDR = struct.Struct("<BBBxBxBxH")
 
@@ -122,7 +123,7 @@ class ManagingNode:
         #: called after every cycle's async phase: exchange process data here (fast!)
         self.on_cycle: list[Callable[["ManagingNode"], None]] = []
         #: called after each CN's PReq/PRes slot, with its node ID, before the next PReq leaves:
-        #: an application may act on a PRes within the cycle (see MnBinding.process_after)
+        #: an application may act on a PRes within the cycle (see MnDevice.process_after)
         self.after_slot: list[Callable[[int], None]] = []
         self.on_cn_event: list[Callable[[int, str], None]] = []
         self.on_asnd: Callable[[fr.Frame], None] | None = None  # SDO client hook

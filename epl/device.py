@@ -1,6 +1,6 @@
 """Bind a node's object dictionary to its cycle engine: SDO, PDO copy plans, NMT and counters.
 
-The cycle engines (:mod:`epl.mn`, :mod:`epl.cn`) move bytes; this module is where the OD meets
+The cycle engines (:mod:`epl.dll.mn`, :mod:`epl.dll.cn`) move bytes; this module is where the OD meets
 them, as openPOWERLINK's PDO and SDO modules sit beside its DLL:
 
 * CN: an SDO server on the OD (answers leave when the MN invites the CN); RPDO channel 0 copies
@@ -17,18 +17,18 @@ import logging
 from concurrent.futures import Future
 
 from epl.clock import mono_ns
-from epl.cn import ControlledNode
-from epl.mn import ManagingNode
+from epl.dll.cn import ControlledNode
+from epl.dll.mn import ManagingNode
 from epl.nmt import Transition
 from epl.od import ObjectDictionary
 from epl.pdo import RxPdo, TxPdo
 from epl.sdo.client import SdoClient
 from epl.sdo.server import SdoServer
 
-log = logging.getLogger("epl.binding")
+log = logging.getLogger("epl.device")
 
 
-class CnBinding:
+class CnDevice:
     """The OD side of one CN."""
 
     def __init__(self, cn: ControlledNode, od: ObjectDictionary) -> None:
@@ -83,7 +83,7 @@ class CnBinding:
         self.od.update(0x1C0B, 2, c.count)
 
 
-class MnBinding:
+class MnDevice:
     """The OD side of the MN."""
 
     def __init__(self, mn: ManagingNode, od: ObjectDictionary) -> None:

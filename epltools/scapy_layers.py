@@ -4,7 +4,7 @@ Importing this module binds POWERLINK to EtherType 0x88AB and to UDP port 3819 (
 directions), so ``sniff``/``rdpcap`` users get dissected frames::
 
     from scapy.all import rdpcap
-    import epl.scapy_layers  # noqa: F401
+    import epltools.scapy_layers  # noqa: F401
     rdpcap("cell.pcap")[0].show()
 
 The layers are declared here from DS 301's frame tables, field by field, in scapy's own idiom,

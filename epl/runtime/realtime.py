@@ -1,18 +1,11 @@
-"""Timing and real-time helpers for the cycle loops.
-
-The MN keeps its grid with "sleep, then a short spin": a plain sleep on Linux overshoots by
-the timer slack (50 µs by default) plus the wake-up latency of an idle core, so the loop sleeps
-to ``spin_ns`` before the deadline with a 1 ns timer slack and spins the rest.
-"""
+"""Real-time set-up of a node process: SCHED_FIFO, mlockall, CPU affinity, timer slack and
+/dev/cpu_dma_latency, as Linux real-time practice does them, each where permitted."""
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
 import os
-import time
 from dataclasses import dataclass, field
-
-from epl.clock import mono_ns
 
 _PR_SET_TIMERSLACK = 29
 
@@ -26,16 +19,6 @@ def set_timer_slack(ns: int = 1) -> bool:
         return False
 
 
-def sleep_until(deadline_ns: int, spin_ns: int = 100_000) -> int:
-    """Sleep, then spin, until CLOCK_MONOTONIC reaches ``deadline_ns``; returns the time."""
-    now = mono_ns()
-    rest = deadline_ns - now - spin_ns
-    if rest > 0:
-        time.sleep(rest / 1e9)
-    now = mono_ns()
-    while now < deadline_ns:
-        now = mono_ns()
-    return now
 
 
 @dataclass

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epl.analysis.capture import Capture
+from epltools.analysis.capture import Capture
 from epl.constants import ETHERTYPE_EPL, UDP_PORT_EPL
 
 LINKTYPE_NULL = 0

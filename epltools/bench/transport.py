@@ -1,6 +1,6 @@
 """`eplcell bench transport`: send -> echo -> recv round trips over each transport.
 
-The echo runs in its own process (raw: in node 1's namespace of a fresh :class:`epl.netns.Segment`,
+The echo runs in its own process (raw: in node 1's namespace of a fresh :class:`epltools.netns.Segment`,
 the measuring side in the MN's; udp: on loopback; memory: a thread, there is no other way), so
 the figure is what two appliances see: a PReq-sized frame out, the same frame back, through the
 kernel twice. Reported per run: round trip (user send -> user recv, CLOCK_MONOTONIC), the wake-up
@@ -122,7 +122,7 @@ def _pair(kind: str) -> Iterator[Transport]:
         return
     if kind == "udp":
         base = f"127.{200 + os.getpid() % 50}.{os.getpid() % 250 + 1}.0"
-        argv = [sys.executable, "-m", "epl.transport.bench", "udp", str(CN), base]
+        argv = [sys.executable, "-m", "epltools.bench.transport", "udp", str(CN), base]
         with open_transport("udp", node_id=MN, base=base, members=(MN, CN)) as mn:
             proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True)
             try:
@@ -132,10 +132,10 @@ def _pair(kind: str) -> Iterator[Transport]:
                 proc.terminate()
                 proc.wait(5)
         return
-    from epl.netns import Segment
+    from epltools.netns import Segment
 
     with Segment(nodes=(MN, CN), prefix="eplbench") as seg:
-        argv = [sys.executable, "-m", "epl.transport.bench", "raw", str(CN), "epl0"]
+        argv = [sys.executable, "-m", "epltools.bench.transport", "raw", str(CN), "epl0"]
         proc = seg.popen(CN, argv, env=env, stdout=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == "ready"
         with seg.inside(MN):
@@ -145,7 +145,7 @@ def _pair(kind: str) -> Iterator[Transport]:
 
 
 def run(kinds: tuple[str, ...], count: int, size: int, runs: int) -> dict[str, Any]:
-    from epl.netns import netns_unavailable_reason
+    from epltools.netns import netns_unavailable_reason
 
     results: dict[str, Any] = {"machine": f"{os.cpu_count()} CPUs, shared", "kinds": {}}
     for kind in kinds:
@@ -189,8 +189,8 @@ def command(kinds: tuple[str, ...], count: int, size: int, runs: int, as_json: b
 
 
 def _echo_main(argv: list[str]) -> None:
-    """The echo side, run as ``python -m epl.transport.bench {raw IFNAME|udp BASE}``."""
-    p = argparse.ArgumentParser(prog="epl.transport.bench")
+    """The echo side, run as ``python -m epltools.bench.transport {raw IFNAME|udp BASE}``."""
+    p = argparse.ArgumentParser(prog="epltools.bench.transport")
     p.add_argument("kind", choices=("raw", "udp"))
     p.add_argument("node", type=int)
     p.add_argument("where", help="raw: interface; udp: loopback base")

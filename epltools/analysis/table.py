@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from epl import frames as F
-from epl.analysis.capture import Capture
-from epl.analysis.link import KIND_OTHER, Located
+from epltools.analysis.capture import Capture
+from epltools.analysis.link import KIND_OTHER, Located
 from epl.constants import MessageType, RequestedServiceId
 
 SOC, PREQ, PRES, SOA, ASND = (int(m) for m in (MessageType.SOC, MessageType.PREQ,

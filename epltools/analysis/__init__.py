@@ -4,7 +4,7 @@
 columns (`table`), and computes every figure over those columns (`cycles`, `nmt`); `report`
 shows the result as a table or JSON, `plot` as histograms.
 """
-from epl.analysis.capture import CaptureError
-from epl.analysis.report import LatencyReport, NoPowerlinkError, analyse
+from epltools.analysis.capture import CaptureError
+from epltools.analysis.report import LatencyReport, NoPowerlinkError, analyse
 
 __all__ = ["CaptureError", "LatencyReport", "NoPowerlinkError", "analyse"]

@@ -1,0 +1,80 @@
+"""A node's status file: state and counters as JSON, written a few times a second from a side
+thread (never from the cycle), atomically, so an orchestrator can show a live status line
+without touching the cycle."""
+from __future__ import annotations
+
+import json
+import os
+import threading
+from dataclasses import asdict, is_dataclass
+from typing import Any, Callable
+
+from epl.dll.cn import ControlledNode
+from epl.dll.mn import ManagingNode
+
+
+def jsonable(obj: Any) -> Any:
+    if is_dataclass(obj):
+        return {k: jsonable(v) for k, v in asdict(obj).items()}
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    return obj
+
+
+class StatusWriter:
+    """Writes a JSON status file every `period_s` from a side thread (never from the cycle)."""
+
+    def __init__(self, path: str | None, snapshot: Callable[[], dict], period_s: float = 0.25):
+        self.path, self.snapshot, self.period = path, snapshot, period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True) if path else None
+
+    def start(self) -> None:
+        if self._thread:
+            self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period):
+            self.write()
+
+    def write(self) -> None:
+        if not self.path:
+            return
+        try:
+            data = json.dumps(self.snapshot())
+        except RuntimeError:  # a dict changed size under us: next time
+            return
+        tmp = f"{self.path}.tmp"
+        with open(tmp, "w") as f:
+            f.write(data)
+        os.replace(tmp, self.path)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(2.0)  # its write and this last one share the temporary file
+        self.write()
+
+
+def mn_snapshot(mn: ManagingNode) -> dict:
+    return {
+        "node": mn.node_id, "role": "mn", "state": mn.state.name,
+        "counters": jsonable(mn.counters),
+        "cns": {n: {"state": v.state.name, "boot": v.boot.name, "pres_received": v.pres_received,
+                    "pres_missed": v.pres_missed, "lost": v.lost_count,
+                    "loss_pres_cumulative": v.loss_pres.cumulative,
+                    "pres_latency_us": mn.pres_latency_ns[n].summary()}
+                for n, v in mn.cns.items()},
+    }
+
+
+def cn_snapshot(cn: ControlledNode) -> dict:
+    c = cn.counters
+    return {"node": cn.cfg.node_id, "role": "cn", "state": cn.state.name,
+            "counters": {"preq_received": c.preq_received, "pres_sent": c.pres_sent,
+                         "preq_stale": c.preq_stale,
+                         "soc_received": c.soc_received, "asnd_sent": c.asnd_sent,
+                         "frames_undecodable": c.frames_undecodable, "resets": c.resets,
+                         "loss_of_soc_cumulative": c.loss_of_soc.cumulative,
+                         "loss_of_soc_signalled": c.loss_of_soc.signalled},
+            "transport": jsonable(cn.t.counters)}

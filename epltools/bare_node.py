@@ -1,0 +1,77 @@
+"""Bare POWERLINK nodes for segment tests and benchmarks: `python -m epltools.bare_node mn|cn`.
+
+A bare node is the stack's MN or CN with the standard communication objects and no
+application: what the segment tests, the transport and scale benchmarks and interoperability
+runs need. The appliances start their nodes with the same runtime (epl.runtime.process).
+"""
+from __future__ import annotations
+
+import click
+
+from appliances.common.node_cli import node_options, node_transport
+from epl.dll.cn import CnConfig
+from epl.dll.mn import MnConfig
+from epl.profiles import node_profile
+from epl.runtime.process import (cn_specs_from_od, identity_from_od, run_cn, run_mn,
+                                 setup_process)
+
+
+@click.group()
+def cli() -> None:
+    """Run one bare POWERLINK node."""
+
+
+@cli.command("mn")
+@node_options
+@click.option("--cns", default="1,2,3", help="node IDs of the CNs")
+@click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
+              help="override 0x1F92 for every CN")
+@click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
+              help="override 0x1C09 for every CN (DS 301 default: 15)")
+@click.option("--control", type=click.Path(dir_okay=False), default=None,
+              help="UNIX socket for `eplcell sdo` and friends")
+def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
+           pres_timeout_us, loss_threshold, control) -> None:
+    setup_process(log_level, rt, cpu)
+    nodes = tuple(int(n) for n in cns.split(",") if n)
+    od = node_profile("mn").object_dictionary()
+    od.set(0x1006, 0, cycle_us)
+    for n in nodes:
+        if pres_timeout_us is not None:
+            od.set(0x1F92, n, pres_timeout_us * 1000)
+        if loss_threshold is not None:
+            od.set(0x1C09, n, loss_threshold)
+    t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
+    run_mn(t, cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us), duration=duration,
+           status_file=status_file, od=od, control=control)
+
+
+@cli.command("cn")
+@node_options
+@click.option("--node-id", type=click.IntRange(1, 239), required=True)
+@click.option("--members", default="240,1,2,3")
+@click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
+              help="override 0x1C0B/3 (DS 301 default: 15)")
+def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, node_id,
+           members, loss_threshold) -> None:
+    setup_process(log_level, rt, cpu)
+    try:
+        profile = node_profile(node_id)
+    except KeyError:  # a CN the cell does not know: the standard communication objects only
+        from epl.profiles import IDENTITIES, NodeProfile, cn_communication
+
+        ident = IDENTITIES["camera"]
+        profile = NodeProfile(f"cn{node_id}", node_id, ident,
+                              tuple(cn_communication(node_id, ident)))
+    od = profile.object_dictionary()
+    od.set(0x1006, 0, cycle_us)
+    if loss_threshold is not None:
+        od.set(0x1C0B, 3, loss_threshold)
+    t = node_transport(kind, node_id, iface, tuple(int(n) for n in members.split(",")),
+                            udp_base)
+    cfg = CnConfig(node_id, cycle_us=cycle_us, identity=identity_from_od(od))
+    run_cn(t, cfg, duration=duration, status_file=status_file, od=od)
+
+
+if __name__ == "__main__":
+    cli()

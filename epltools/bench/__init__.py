@@ -1,0 +1,1 @@
+"""Component benchmarks (`eplcell bench codec|transport|pdo|latency`)."""
