@@ -1,4 +1,6 @@
-"""Bind a node's object dictionary to its cycle engine: SDO, PDO copy plans, NMT and counters.
+"""A POWERLINK device: a node's cycle engine and its object dictionary, bound together
+(SDO, PDO copy plans, NMT objects and error counters), and the one place where an application
+attaches to the node (:meth:`CnDevice.attach`, :meth:`MnDevice.attach`).
 
 The cycle engines (:mod:`epl.dll.mn`, :mod:`epl.dll.cn`) move bytes; this module is where the OD meets
 them, as openPOWERLINK's PDO and SDO modules sit beside its DLL:
@@ -15,32 +17,52 @@ from __future__ import annotations
 
 import logging
 from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Callable
 
 from epl.clock import mono_ns
-from epl.dll.cn import ControlledNode
-from epl.dll.mn import ManagingNode
+from epl.constants import NODE_MN
+from epl.dll.cn import CnConfig, CnHooks, ControlledNode
+from epl.dll.mn import CnSpec, ManagingNode, MnConfig, MnHooks
 from epl.nmt import Transition
 from epl.od import ObjectDictionary
 from epl.pdo import RxPdo, TxPdo
 from epl.sdo.client import SdoClient
 from epl.sdo.server import SdoServer
+from epl.transport.base import Transport
 
 log = logging.getLogger("epl.device")
 
 
-class CnDevice:
-    """The OD side of one CN."""
+@dataclass(frozen=True)
+class CnAppHooks:
+    """What a CN application gives its device (:meth:`CnDevice.attach`), all optional."""
 
-    def __init__(self, cn: ControlledNode, od: ObjectDictionary) -> None:
-        self.cn, self.od = cn, od
-        self.sdo = SdoServer(od, cn.queue_asnd, node_id=cn.cfg.node_id)
-        cn.sdo = self.sdo
+    #: a valid RPDO (PReq with RD set, node OPERATIONAL) has been copied into the OD
+    on_rpdo_data: Callable[[], None] | None = None
+    #: the application's work, run by the node's loop whenever it may run without delaying the
+    #: PRes (ControlledNode.app_may_run); True: TPDO objects changed, the PRes is re-packed
+    step: Callable[[], bool] | None = None
+    #: every NMT state change of the node
+    on_transition: Callable[[Transition], None] | None = None
+    #: descriptors that wake the node's loop (e.g. an eventfd: "data to work on")
+    wake_fds: tuple[int, ...] = ()
+
+
+class CnDevice:
+    """One CN: its cycle engine (:attr:`cn`) bound to its OD (:attr:`od`)."""
+
+    def __init__(self, transport: Transport, config: CnConfig, od: ObjectDictionary,
+                 app: CnAppHooks = CnAppHooks()) -> None:
+        self.od = od
+        self.app = app
+        self.sdo = SdoServer(od, self._queue_asnd, node_id=config.node_id)
         self.rpdo = RxPdo(od, 0)
         self.tpdo = TxPdo(od, 0)
         self._buf = bytearray(1490)
-        cn.on_rpdo = self._on_rpdo
-        cn.tpdo_source = self._tpdo
-        cn.on_transition.append(self._on_transition)
+        hooks = CnHooks(on_rpdo=self._on_rpdo, tpdo=self._tpdo, asnd=self.sdo,
+                        on_transition=(self._on_transition,), wake_fds=app.wake_fds)
+        self.cn = cn = ControlledNode(transport, config, hooks)
         od.on_write(0x1006, 0, self._on_cycle_len)
         od.on_write(0x1C0B, 3, self._on_threshold)
         cn.cfg.cycle_us = int(od.get(0x1006))
@@ -50,13 +72,25 @@ class CnDevice:
         cn.cfg.pres_payload_size = self.tpdo.size
         cn.set_tpdo(self._tpdo())
         od.update(0x1F8C, 0, int(cn.state))
-        #: set by the application: called after new RPDO data is in the OD
-        self.on_rpdo_data: list = []
+
+    def attach(self, app: CnAppHooks) -> None:
+        """Attach the application: once, before the node's loop starts (the appliance's
+        declaration is the one place that calls it)."""
+        self.app = app
+        self.cn.t.wake_fds = app.wake_fds
+
+    def _queue_asnd(self, frame) -> None:
+        self.cn.queue_asnd(frame)
+
+    def step(self) -> None:
+        """The application's step, when the cycle allows it; re-packs the PRes if it says so."""
+        fn = self.app.step
+        if fn is not None and self.cn.app_may_run() and fn():
+            self.cn.set_tpdo(self._tpdo())
 
     def _on_rpdo(self, payload: memoryview, rd: bool) -> None:
-        if self.rpdo.unpack_from(payload) and rd:
-            for fn in self.on_rpdo_data:
-                fn()
+        if self.rpdo.unpack_from(payload) and rd and self.app.on_rpdo_data is not None:
+            self.app.on_rpdo_data()
 
     def _tpdo(self) -> bytes:
         n = self.tpdo.pack_into(self._buf, 0)
@@ -72,9 +106,13 @@ class CnDevice:
 
     def _on_transition(self, tr: Transition) -> None:
         self.od.update(0x1F8C, 0, int(tr.new))
+        if not hasattr(self, "cn"):  # the engine settles its reset states while it is built
+            return
         c = self.cn.counters.loss_of_soc
         self.od.update(0x1C0B, 1, c.cumulative)
         self.od.update(0x1C0B, 2, c.count)
+        if self.app.on_transition is not None:
+            self.app.on_transition(tr)
 
     def sync_counters(self) -> None:
         """Mirror the DLL counters into the OD (called from the status thread, not the cycle)."""
@@ -83,16 +121,33 @@ class CnDevice:
         self.od.update(0x1C0B, 2, c.count)
 
 
-class MnDevice:
-    """The OD side of the MN."""
+@dataclass(frozen=True)
+class MnAppHooks:
+    """What the MN's application gives its device (:meth:`MnDevice.attach`)."""
 
-    def __init__(self, mn: ManagingNode, od: ObjectDictionary) -> None:
-        self.mn, self.od = mn, od
-        self.sdo = SdoClient(mn.node_id, mn.queue_asnd)
-        mn.on_asnd = self.sdo.handle
-        mn.configure = self._configure
-        mn.on_cycle.append(self._on_cycle)
-        mn.on_cn_event.append(self._on_cn_event)
+    #: once per cycle, after the CNs' RPDOs are in the OD and before the PReq payloads are
+    #: packed from it: the application's control step (fast: it runs inside the cycle)
+    on_process_data: Callable[[], None] | None = None
+    #: run that step right after this CN's PRes, inside the cycle, instead of after the cycle:
+    #: the PReqs that follow in the same cycle then carry what the application made of it
+    #: (the panel names the camera node, so a ball position reaches the drive one cycle sooner)
+    process_after: int | None = None
+    #: a CN identified, operational or lost: (node ID, what)
+    on_cn_event: Callable[[int, str], None] | None = None
+
+
+class MnDevice:
+    """The MN: its cycle engine (:attr:`mn`) bound to its OD (:attr:`od`)."""
+
+    def __init__(self, transport: Transport, cns: list[CnSpec], config: MnConfig,
+                 od: ObjectDictionary, app: MnAppHooks = MnAppHooks()) -> None:
+        self.od = od
+        self.app = app
+        self.sdo = SdoClient(NODE_MN, self._queue_asnd)
+        hooks = MnHooks(configure=self._configure, on_asnd=self.sdo.handle,
+                        after_slot=(self._after_slot,), on_cycle=(self._on_cycle,),
+                        on_cn_event=(self._on_cn_event,))
+        self.mn = mn = ManagingNode(transport, cns, config, hooks=hooks)
         self.tpdo: dict[int, TxPdo] = {}
         self.rpdo: dict[int, RxPdo] = {}
         for ch in range(len(mn.cns)):
@@ -107,15 +162,14 @@ class MnDevice:
             mn.cns[node].spec.preq_payload_size = pdo.size
             mn.set_preq_payload(node, pdo.pack())
         self._rpdo_seen: dict[int, int] = {}
-        #: set by the application: called once per cycle after the RPDOs are in the OD
-        self.on_process_data: list = []
-        #: run the process-data step right after this CN's PRes, inside the cycle, instead of
-        #: after the cycle: the PReqs that follow in the same cycle then carry what the
-        #: application made of it. The panel sets the camera node here, so a ball position
-        #: reaches the drive one cycle sooner (the drive's PReq follows the camera's PRes).
-        self.process_after: int | None = None
         self._done_in_cycle = False
-        mn.after_slot.append(self._after_slot)
+
+    def attach(self, app: MnAppHooks) -> None:
+        """Attach the application: once, before the MN's loop starts."""
+        self.app = app
+
+    def _queue_asnd(self, frame) -> None:
+        self.mn.queue_asnd(frame)
 
     def _configure(self, node: int) -> Future:
         """Write the cycle length to the CN (§7.4.2.2.1, the CN's configuration)."""
@@ -125,9 +179,11 @@ class MnDevice:
     def _on_cn_event(self, node: int, what: str) -> None:
         if what.startswith("lost"):
             self.sdo.close(node)
+        if self.app.on_cn_event is not None:
+            self.app.on_cn_event(node, what)
 
     def _after_slot(self, node: int) -> None:
-        if node == self.process_after:
+        if node == self.app.process_after:
             self._process_data(self.mn)
             self._done_in_cycle = True
 
@@ -144,7 +200,7 @@ class MnDevice:
             if v.rpdo_t_ns != self._rpdo_seen.get(node):
                 self._rpdo_seen[node] = v.rpdo_t_ns
                 pdo.unpack_from(v.rpdo)
-        for fn in self.on_process_data:
-            fn()
+        if self.app.on_process_data is not None:
+            self.app.on_process_data()
         for node, pdo in self.tpdo.items():
             mn.preq_payload[node] = pdo.pack()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import click
 
 from appliances.common.node_cli import node_options, node_transport
+from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig
 from epl.dll.mn import MnConfig
 from epl.profiles import node_profile
@@ -42,8 +43,8 @@ def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_
         if loss_threshold is not None:
             od.set(0x1C09, n, loss_threshold)
     t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
-    run_mn(t, cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us), duration=duration,
-           status_file=status_file, od=od, control=control)
+    device = MnDevice(t, cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us), od)
+    run_mn(device, duration=duration, status_file=status_file, control=control)
 
 
 @cli.command("cn")
@@ -70,7 +71,7 @@ def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_
     t = node_transport(kind, node_id, iface, tuple(int(n) for n in members.split(",")),
                             udp_base)
     cfg = CnConfig(node_id, cycle_us=cycle_us, identity=identity_from_od(od))
-    run_cn(t, cfg, duration=duration, status_file=status_file, od=od)
+    run_cn(CnDevice(t, cfg, od), duration=duration, status_file=status_file)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator
 
 import epl
 from epl.clock import mono_ns, now_ns
-from epl.dll.cn import CnConfig, ControlledNode
+from epl.dll.cn import CnConfig, CnHooks, ControlledNode
 from epl.constants import NMTState
 from epl.dll.mn import CnBoot, CnSpec, ManagingNode, MnConfig
 from epl.profiles import node_profile  # imported here, so atheris instruments them too
@@ -63,8 +63,11 @@ def cn_receive(data: bytes) -> None:
     with MemoryHub() as hub:
         t = hub.attach(2)
         hub.attach(240)
-        cn = ControlledNode(t, CnConfig(2, cycle_us=1000))
-        cn.sdo = SdoServer(node_profile("drive").object_dictionary(), cn.queue_asnd, node_id=2)
+        queue: list = []
+        sdo = SdoServer(node_profile("drive").object_dictionary(), lambda f: queue[0](f),
+                        node_id=2)
+        cn = ControlledNode(t, CnConfig(2, cycle_us=1000), CnHooks(asnd=sdo))
+        queue.append(cn.queue_asnd)
         cn.nmt.state = CN_STATES[data[0] % len(CN_STATES)]
         cn._rebuild_pres()
         for f in frames(data[1:]):

@@ -47,6 +47,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     from appliances.cn_camera import process_data
     from appliances.cn_camera.node import CameraApp, CameraNodeHooks, warm_up
     from appliances.common import bus
+    from epl.device import CnDevice
     from epl.dll.cn import CnConfig
     from epl.runtime.status import StatusWriter
     from epl.runtime.process import identity_from_od, run_cn, setup_process
@@ -74,14 +75,14 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     app_status = StatusWriter(app_status_path(status_file), app.snapshot)
     t = node_transport(kind, node_id, iface, member_ids, udp_base)
     cfg = CnConfig(node_id, cycle_us=cycle_us, identity=identity_from_od(od))
-    hooks = CameraNodeHooks(app)
+    device = CnDevice(t, cfg, od)
+    CameraNodeHooks(app).attach(device)
 
     log.info("cn_camera: node %d, zenoh %s, LDSI %s", node_id, ", ".join(zenoh_connect),
              app.ldsi.params)
     app_status.start()
     try:
-        run_cn(t, cfg, duration=duration, status_file=status_file, od=od,
-               setup=hooks.setup, idle=hooks.idle)
+        run_cn(device, duration=duration, status_file=status_file)
     finally:
         app_status.stop()
         sub.close()

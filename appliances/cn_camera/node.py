@@ -49,6 +49,7 @@ from appliances.common.geometry import EVENT_CAMERA
 from epl.clock import mono_ns, now_ns
 from epl.constants import NMTState as S
 from epl.constants import SdoAbortCode as A
+from epl.device import CnAppHooks
 from epl.od import ObjectDictionary
 from epl.sdo.errors import SdoAbortError
 
@@ -83,8 +84,6 @@ class AppCounters:
     held_back: int = 0  # steps deferred because our PReq was due
     cost_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
     cost_n: int = 0
-    pack_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
-    pack_n: int = 0
     age_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
     age_n: int = 0
 
@@ -246,23 +245,9 @@ class CameraApp:
         v[P.STATUS_KEYS["Positions_U32"]] = c.positions & _U32
         v[P.STATUS_KEYS["HotPixels_U32"]] = self.hot.masked & _U32
 
-    def timed_tpdo(self, source: Callable[[], bytes]) -> Callable[[], bytes]:
-        """Wrap the CN's TPDO source (the OD plan's pack) to record its cost per PReq."""
-        c = self.counters
-        clock = time.perf_counter_ns
-
-        def tpdo() -> bytes:
-            t0 = clock()
-            payload = source()
-            c.pack_ns[c.pack_n % COST_RING] = clock() - t0
-            c.pack_n += 1
-            return payload
-        return tpdo
-
     # -- figures -------------------------------------------------------------------------
     def cost_us(self, which: str = "cost") -> dict[str, float]:
-        """Cost per batch (LDSI + tracker + process image; ``which="cost"``), per TPDO pack
-        (``"pack"``) or age of a batch's newest event when processed (``"age"``) over the last
+        """Cost per batch (LDSI + tracker + process image; ``which="cost"``) or age of a batch's newest event when processed (``"age"``) over the last
         COST_RING samples, µs."""
         c = self.counters
         ring, total = getattr(c, f"{which}_ns"), getattr(c, f"{which}_n")
@@ -287,7 +272,7 @@ class CameraApp:
                 "bus": None if self.bus_stats is None else {
                     "received": self.bus_stats.received, "gaps": self.bus_stats.gaps,
                     "malformed": self.bus_stats.malformed},
-                "batch_cost_us": self.cost_us("cost"), "tpdo_pack_us": self.cost_us("pack"),
+                "batch_cost_us": self.cost_us("cost"),
                 "batch_age_us": self.cost_us("age")}
 
 
@@ -318,28 +303,27 @@ class CyclePhase:
 
 
 class CameraNodeHooks:
-    """The ``setup`` / ``idle`` hooks of epl.runtime.process.run_cn that attach the app to the CN.
+    """Attaches the app to its CN device: its step (held back by :class:`CyclePhase`), its
+    NMT listener and its inbox's eventfd, which wakes the node's loop.
 
-    After a step that changed the TPDO objects the PRes is re-packed at once: the CN sends the
-    PRes it built beforehand, so without this a position would wait for one more PReq.
+    After a step that changed the TPDO objects the device re-packs the PRes at once: the CN
+    sends the PRes it built beforehand, so without this a position would wait for one more PReq.
     """
 
     def __init__(self, app: CameraApp) -> None:
         self.app = app
         self.phase: CyclePhase | None = None
 
-    def setup(self, cn, binding) -> None:
-        self.phase = CyclePhase(cn)
-        if cn.tpdo_source is not None:
-            cn.tpdo_source = self.app.timed_tpdo(cn.tpdo_source)
-        cn.on_transition.append(self.app.on_transition)
-        cn.t.wake_fds = (self.app.wake_fd,)
+    def attach(self, device) -> None:
+        self.phase = CyclePhase(device.cn)
+        device.attach(CnAppHooks(step=self.step, on_transition=self.app.on_transition,
+                                 wake_fds=(self.app.wake_fd,)))
 
-    def idle(self, cn) -> None:
+    def step(self) -> bool:
         if not self.phase.may_work():
             self.app.counters.held_back += 1
-        elif self.app.step() and cn.tpdo_source is not None:
-            cn.set_tpdo(cn.tpdo_source())
+            return False
+        return self.app.step()
 
 
 def warm_up() -> None:

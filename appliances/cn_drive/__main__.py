@@ -23,6 +23,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     from appliances.cn_drive.node import DriveNode, StoWire
     from appliances.cn_drive.process_data import LAYOUT
     from appliances.cn_io.node import STO_WIRE_KEY, RecordPublisher
+    from epl.device import CnDevice
     from epl.dll.cn import CnConfig
     from epl.runtime.status import StatusWriter
     from epl.runtime.process import identity_from_od, run_cn, setup_process
@@ -35,26 +36,19 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     angles = RecordPublisher(session, bus.SCHEMAS[bus.Key.ANGLES], "<qdd")
     wire = StoWire()
     wire_sub = session.declare_subscriber(STO_WIRE_KEY, wire.on_sample)
-    app: list[DriveNode] = []
-    status: list[StatusWriter] = []
-
-    def setup(cn, binding) -> None:
-        node = DriveNode(cn, binding, od, wire=wire,
-                         publish_angles=lambda t, m1, m2, stamp: angles.put(t, m1, m2,
-                                                                          t_data_ns=stamp))
-        app.append(node)
-        w = StatusWriter(app_status_path(status_file), node.snapshot)
-        w.start()
-        status.append(w)
-
     t = node_transport(kind, LAYOUT.node_id, iface, nodes, udp_base)
     cfg = CnConfig(LAYOUT.node_id, cycle_us=cycle_us, identity=identity_from_od(od))
+    device = CnDevice(t, cfg, od)
+    node = DriveNode(device.cn, device, od, wire=wire,
+                     publish_angles=lambda t, m1, m2, stamp: angles.put(t, m1, m2,
+                                                                      t_data_ns=stamp))
+    device.attach(node.app_hooks())
+    status = StatusWriter(app_status_path(status_file), node.snapshot)
+    status.start()
     try:
-        run_cn(t, cfg, duration=duration, status_file=status_file, od=od, setup=setup,
-               idle=lambda cn: app[0].idle(cn))
+        run_cn(device, duration=duration, status_file=status_file)
     finally:
-        for w in status:
-            w.stop()
+        status.stop()
         wire_sub.undeclare()
         angles.close()
         session.close()

@@ -35,6 +35,7 @@ from appliances.cn_drive.drive import (
     UNITS_PER_RAD, AxisCommand, Drive, DriveConfig, DriveInputs, to_units,
 )
 from epl.clock import mono_ns, now_ns
+from epl.device import CnAppHooks
 
 log = logging.getLogger("cn_drive")
 
@@ -138,7 +139,6 @@ class DriveNode:
         self._enabled = False
         self._resting = True
         self._sto_prev = False
-        binding.on_rpdo_data.append(self.on_rpdo)  # type: ignore[attr-defined]
         od.on_write(pd.PARAMS, 1, lambda i, s, val: setattr(  # type: ignore[attr-defined]
             self.drive, "config", replace(self.drive.config, command_timeout_cycles=int(val))))
         od.on_write(pd.PARAMS, 2, lambda i, s, val: setattr(  # type: ignore[attr-defined]
@@ -158,6 +158,15 @@ class DriveNode:
         self._valid_since_soc = True
         self.stats.valid_steps += 1
         self._step(True, cmds)
+
+    def app_hooks(self) -> CnAppHooks:
+        """What this application gives its device: a drive step on each valid RPDO, the
+        missed-cycle rules between frames."""
+        return CnAppHooks(on_rpdo_data=self.on_rpdo, step=self._idle_step)
+
+    def _idle_step(self) -> bool:
+        self.idle()
+        return False  # the TPDO is packed after each PReq anyway
 
     def idle(self, cn: object = None) -> None:
         """After every poll of the CN: missed cycles (SoC rule, then the timer)."""

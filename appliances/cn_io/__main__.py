@@ -22,6 +22,7 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     """Run the I/O node: valves, light, ball paths, E-stops and the safety relay."""
     from appliances.cn_io.node import STO_WIRE_SCHEMA, IoNode, RecordPublisher
     from appliances.cn_io.process_data import LAYOUT
+    from epl.device import CnDevice
     from epl.dll.cn import CnConfig
     from epl.runtime.status import StatusWriter
     from epl.runtime.process import identity_from_od, run_cn, setup_process
@@ -33,35 +34,25 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     session = bus.open_session(listen=zenoh_listen or None, connect=zenoh_connect)
     wire = RecordPublisher(session, STO_WIRE_SCHEMA, "<qBBB", express=True)
     outs = RecordPublisher(session, bus.SCHEMAS[bus.Key.OUTPUTS], "<qBB", express=True)
-    app: list[IoNode] = []
-    subs: list[bus.BusSubscriber] = []
-    status: list[StatusWriter] = []
-
-    def setup(cn, binding) -> None:
-        node = IoNode(cn, binding, od,
-                      wire=lambda t, closed, state, inputs: wire.put(t, closed, state, inputs,
-                                                                   t_data_ns=t),
-                      publish_outputs=lambda t, valves, light: outs.put(t, valves, light,
-                                                                       t_data_ns=t))
-        app.append(node)
-        subs.append(bus.BusSubscriber(session, bus.Key.BUTTONS, node.chain.on_buttons_message))
-        node.chain.start()
-        w = StatusWriter(app_status_path(status_file), node.snapshot)
-        w.start()
-        status.append(w)
-
     t = node_transport(kind, LAYOUT.node_id, iface, nodes, udp_base)
     cfg = CnConfig(LAYOUT.node_id, cycle_us=cycle_us, identity=identity_from_od(od))
+    device = CnDevice(t, cfg, od)
+    node = IoNode(device.cn, device, od,
+                  wire=lambda t, closed, state, inputs: wire.put(t, closed, state, inputs,
+                                                               t_data_ns=t),
+                  publish_outputs=lambda t, valves, light: outs.put(t, valves, light,
+                                                                   t_data_ns=t))
+    device.attach(node.app_hooks())
+    sub = bus.BusSubscriber(session, bus.Key.BUTTONS, node.chain.on_buttons_message)
+    node.chain.start()
+    status = StatusWriter(app_status_path(status_file), node.snapshot)
+    status.start()
     try:
-        run_cn(t, cfg, duration=duration, status_file=status_file, od=od, setup=setup,
-               idle=lambda cn: app[0].idle(cn))
+        run_cn(device, duration=duration, status_file=status_file)
     finally:
-        for w in status:
-            w.stop()
-        for node in app:
-            node.chain.stop()
-        for s in subs:
-            s.close()
+        status.stop()
+        node.chain.stop()
+        sub.close()
         wire.close()
         outs.close()
         session.close()

@@ -38,6 +38,7 @@ from appliances.cn_io.io_image import LIGHT_BIT, RESET_BIT, pack_inputs, pack_ou
 from appliances.cn_io.paths import ValveSequencer
 from appliances.cn_io.safety import RelayState, SafetyRelay, gate_outputs
 from epl.clock import mono_ns, now_ns
+from epl.device import CnAppHooks
 
 log = logging.getLogger("cn_io")
 
@@ -379,7 +380,6 @@ class IoNode:
         self.outputs = OutputStage(publish_outputs, get("OutputsRefreshMs_U16") / 1e3)
         self.chain = SafetyChain(wire, self.outputs.set_supply, get("ButtonsTimeoutMs_U16") / 1e3)
         self.program = IoProgram(od, self.chain, self.outputs, get("CommTimeoutMs_U16") / 1e3)
-        binding.on_rpdo_data.append(self.program.on_rpdo)  # type: ignore[attr-defined]
         hooks = {1: lambda v: setattr(self.program, "comm_timeout_ns", int(v) * 1_000_000),
                  2: lambda v: setattr(self.chain, "buttons_timeout_ns", int(v) * 1_000_000),
                  3: lambda v: setattr(self.outputs, "refresh_ns", int(v) * 1_000_000)}
@@ -388,6 +388,15 @@ class IoNode:
 
     def idle(self, cn: object = None) -> None:
         self.program.idle()
+
+    def app_hooks(self) -> CnAppHooks:
+        """What this application gives its device: the PLC program on each valid RPDO, its
+        idle work between frames."""
+        return CnAppHooks(on_rpdo_data=self.program.on_rpdo, step=self._step)
+
+    def _step(self) -> bool:
+        self.program.idle()
+        return False  # the TPDO is packed after each PReq anyway
 
     def snapshot(self) -> dict:
         from dataclasses import asdict

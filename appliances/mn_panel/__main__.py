@@ -13,6 +13,7 @@ import click
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source
 from epl.dll.mn import MnConfig
+from epl.device import MnDevice
 from epl.runtime.process import cn_specs_from_od, run_mn, setup_process
 from appliances.common.node_cli import node_options, node_transport
 
@@ -93,9 +94,10 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
     app.start_status(status_file)
     try:
-        run_mn(app.wrap_transport(t), cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us, pres_spin_us=pres_spin_us),
-               duration=duration, status_file=status_file, od=od, control=control,
-               setup=app.setup)
+        device = MnDevice(app.wrap_transport(t), cn_specs_from_od(od, nodes),
+                          MnConfig(cycle_us=cycle_us, pres_spin_us=pres_spin_us), od)
+        app.attach(device)
+        run_mn(device, duration=duration, status_file=status_file, control=control)
     finally:
         app.stop()
 

@@ -21,7 +21,7 @@ from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.latency import LatencyRecorder, PreqStamper
 from appliances.mn_panel.objects import Source, panel_entries, status_key
 from appliances.mn_panel.peers import Peer, configure_mirrors, load_peers, mirror_entries
-from epl.device import MnDevice
+from epl.device import MnAppHooks, MnDevice
 from epl.dll.mn import ManagingNode
 from epl.runtime.status import StatusWriter
 from epl.od import ObjectDictionary
@@ -85,8 +85,10 @@ class PanelApp:
 
         self.server = VisionModbusServer(self.cfg.modbus_host, self.cfg.modbus_port).start()
 
-    def setup(self, mn: ManagingNode, binding: MnDevice | None) -> None:
-        assert binding is not None
+    def attach(self, device: MnDevice) -> None:
+        """Attach the panel to the MN device: the control loop as its process-data step."""
+        binding = device
+        mn = device.mn
         self.mn = mn
         self.binding = binding  # HMI (issue 9): its SDO client sets the camera's LDSI preset
         cam = self.peers.get("cn_camera")
@@ -96,9 +98,9 @@ class PanelApp:
             frame_source=self.server.latest_position if self.server is not None else None,
             event_arrival_ns=(lambda: cam_view.rpdo_t_ns) if cam_view is not None else None,
             latency=self.latency)
-        binding.on_process_data.append(self.loop.step)
-        if cam is not None:  # its PRes -> the drive's PReq within one cycle
-            binding.process_after = cam.node_id
+        # the camera's PRes -> the drive's PReq within one cycle
+        device.attach(MnAppHooks(on_process_data=self.loop.step,
+                                 process_after=cam.node_id if cam is not None else None))
 
     # --- HMI (issue 9) ------------------------------------------------------------------------
     def start_hmi(self, host: str, port: int, token_file: str | None) -> None:

@@ -48,7 +48,7 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
     from appliances.mn_panel.objects import Source, cmd_key
     from appliances.mn_panel.peers import ROLES
     from epl.device import MnDevice
-    from epl.dll.mn import ManagingNode, MnConfig
+    from epl.dll.mn import MnConfig
     from epl.runtime.process import cn_specs_from_od
     from epl.pdo import TxPdo
     from epl.transport.memory import MemoryHub
@@ -56,9 +56,9 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
     app = PanelApp(PanelConfig(modbus_host=None), (1, 2, 3))
     od = app.build_od(1000)
     hub = MemoryHub()
-    mn = ManagingNode(hub.attach(240), cn_specs_from_od(od, (1, 2, 3)), MnConfig())
-    binding = MnDevice(mn, od)
-    app.setup(mn, binding)
+    device = MnDevice(hub.attach(240), cn_specs_from_od(od, (1, 2, 3)), MnConfig(), od)
+    mn = device.mn
+    app.attach(device)
     loop = app.loop
     assert loop is not None
     v = loop.values
@@ -103,7 +103,7 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
     cam_od, cam_tx = payloads[cam.node_id]
     cam_keys = {r: (var.index, var.sub) for r in ("x", "y", "stamp")
                 for var in (cam.var(ROLES["cn_camera"][r]),)}
-    hook = mn.on_cycle[0]
+    hook = mn.hooks.on_cycle[0]
     for node, (cod, tx) in payloads.items():
         mn.cns[node].rpdo = tx.pack()
 

@@ -4,8 +4,9 @@ The hot path is the answer to a PReq: the PRes is kept pre-built in a buffer (he
 status, RD flag and the TPDO payload), so on a PReq the node only checks three header octets
 and sends; the RPDO and the next PRes are dealt with after the answer has left.
 
-PDO payloads are bytes here: the application (or an OD-backed PDO plan) fills the TPDO with
-:meth:`ControlledNode.set_tpdo` and receives the RPDO through ``on_rpdo``.
+PDO payloads are bytes here: the layers above (epl.device: the OD's PDO plans) give the node
+its hooks once (:class:`CnHooks`): the TPDO for each next PRes, the RPDO of each PReq, the SDO
+server, the NMT listeners.
 """
 from __future__ import annotations
 
@@ -39,6 +40,23 @@ class AsndService(Protocol):
     def handle(self, frame: fr.Sdo) -> None: ...
 
     def tick(self, now_ns: int) -> None: ...
+
+
+@dataclass(frozen=True)
+class CnHooks:
+    """What the layers above the CN's data link layer give it, once, at construction
+    (epl.device builds them from the OD; a bare test node may pass none)."""
+
+    #: the PReq payload and its RD flag, for each PReq received in OPERATIONAL (after the PRes)
+    on_rpdo: Callable[[memoryview, bool], None] | None = None
+    #: the TPDO for the next PRes, asked after each PReq has been answered
+    tpdo: Callable[[], bytes] | None = None
+    #: the asynchronous service (the SDO server): ASnd SDO frames to this node, a tick per poll
+    asnd: AsndService | None = None
+    #: every NMT state change, after the node's own handling
+    on_transition: tuple[Callable[[Transition], None], ...] = ()
+    #: descriptors that end a wait early (an application's "data to work on"): see Pollable
+    wake_fds: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -89,18 +107,16 @@ class CnCounters:
 class ControlledNode:
     """One CN on one transport; call :meth:`poll` in a loop (or :meth:`run`)."""
 
-    def __init__(self, transport: Transport, config: CnConfig) -> None:
+    def __init__(self, transport: Transport, config: CnConfig,
+                 hooks: CnHooks = CnHooks()) -> None:
         self.t = transport
         self.cfg = config
+        self.hooks = hooks
+        transport.wake_fds = hooks.wake_fds
         self.nmt = cn_state_machine()
         self.nmt.listeners.append(self._on_transition)
         self.counters = CnCounters(loss_of_soc=ThresholdCounter(config.loss_soc_threshold))
-        self.on_rpdo: Callable[[memoryview, bool], None] | None = None
-        #: called after each PReq is answered: the TPDO for the next PRes (e.g. an OD plan)
-        self.tpdo_source: Callable[[], bytes] | None = None
-        self.on_transition: list[Callable[[Transition], None]] = []
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
-        self.sdo: AsndService | None = None
         self.static_errors = bytearray(8)
         self.error_entries: list[fr.ErrorEntry] = []
         self._pres = bytearray(10 + config.pres_payload_size)
@@ -161,8 +177,8 @@ class ControlledNode:
         if rx is not None:
             self._dispatch(rx.frame, rx.t_ns)
         self._check_soc_timeout()
-        if self.sdo is not None:
-            self.sdo.tick(mono_ns())
+        if self.hooks.asnd is not None:
+            self.hooks.asnd.tick(mono_ns())
 
     def _dispatch(self, f: memoryview, t_ns: int) -> None:
         mt = f[0] & 0x7F
@@ -199,10 +215,11 @@ class ControlledNode:
         except fr.DecodeError:
             self.counters.frames_undecodable += 1
             return
-        if self.on_rpdo is not None and self.nmt.state == S.OPERATIONAL:
-            self.on_rpdo(memoryview(preq.payload), preq.rd)
-        if self.tpdo_source is not None:
-            self.set_tpdo(self.tpdo_source())
+        hooks = self.hooks
+        if hooks.on_rpdo is not None and self.nmt.state == S.OPERATIONAL:
+            hooks.on_rpdo(memoryview(preq.payload), preq.rd)
+        if hooks.tpdo is not None:
+            self.set_tpdo(hooks.tpdo())
 
     def _on_soc(self, f: memoryview, t_ns: int) -> None:
         try:
@@ -289,8 +306,9 @@ class ControlledNode:
                 if tr is not None and tr.new.name.startswith("NMT_GS"):
                     self.counters.resets += 1
                     self.nmt.settle()
-        elif isinstance(frame, fr.Sdo) and self.sdo is not None and frame.dst == self.cfg.node_id:
-            self.sdo.handle(frame)
+        elif (isinstance(frame, fr.Sdo) and self.hooks.asnd is not None
+              and frame.dst == self.cfg.node_id):
+            self.hooks.asnd.handle(frame)
 
     # -- frames this node builds ---------------------------------------------------------------
     def _flags_pr_rs(self) -> int:
@@ -335,5 +353,5 @@ class ControlledNode:
                  tr.transition_id, tr.event.name)
         if hasattr(self, "_pres"):
             self._rebuild_pres()
-        for fn in self.on_transition:
+        for fn in self.hooks.on_transition:
             fn(tr)

@@ -93,6 +93,25 @@ class MnCounters:
     soc_late_ns_max: int = 0
 
 
+@dataclass(frozen=True)
+class MnHooks:
+    """What the layers above the MN's data link layer give it, once, at construction (epl.device
+    builds them from the MN's OD and its application)."""
+
+    #: configuration of a freshly identified CN (§7.4.2.2, e.g. SDO writes): a Future that
+    #: resolves when done (None: nothing to do); a failed future = not booted
+    configure: Callable[[int], Future | None] | None = None
+    #: ASnd frames the MN does not handle itself (SDO): the SDO client
+    on_asnd: Callable[[fr.Frame], None] | None = None
+    #: after each CN's PReq/PRes slot, with its node ID, before the next PReq leaves: an
+    #: application may act on a PRes within the cycle (MnDevice's process_after)
+    after_slot: tuple[Callable[[int], None], ...] = ()
+    #: after every cycle's asynchronous phase: exchange process data here (fast!)
+    on_cycle: tuple[Callable[["ManagingNode"], None], ...] = ()
+    #: a CN identified, operational or lost: (node ID, what)
+    on_cn_event: tuple[Callable[[int, str], None], ...] = ()
+
+
 @dataclass
 class MnConfig:
     cycle_us: int = 1000
@@ -107,8 +126,9 @@ class MnConfig:
 
 class ManagingNode:
     def __init__(self, transport: Transport, cns: list[CnSpec], config: MnConfig | None = None,
-                 node_id: int = fr.MN) -> None:
+                 node_id: int = fr.MN, hooks: MnHooks = MnHooks()) -> None:
         self.t = transport
+        self.hooks = hooks
         self.cfg = config or MnConfig()
         self.node_id = node_id
         self.cns: dict[int, CnView] = {
@@ -120,16 +140,6 @@ class ManagingNode:
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
         self.preq_payload: dict[int, bytes] = {
             n: bytes(v.spec.preq_payload_size) for n, v in self.cns.items()}
-        #: called after every cycle's async phase: exchange process data here (fast!)
-        self.on_cycle: list[Callable[["ManagingNode"], None]] = []
-        #: called after each CN's PReq/PRes slot, with its node ID, before the next PReq leaves:
-        #: an application may act on a PRes within the cycle (see MnDevice.process_after)
-        self.after_slot: list[Callable[[int], None]] = []
-        self.on_cn_event: list[Callable[[int, str], None]] = []
-        self.on_asnd: Callable[[fr.Frame], None] | None = None  # SDO client hook
-        #: configuration of a freshly identified CN (§7.4.2.2, e.g. SDO writes): returns a
-        #: Future that resolves when done (None: nothing to do); a failed future = not booted
-        self.configure: Callable[[int], Future | None] | None = None
         self._own_slot_last = False
         self._invite_rr: collections.deque[int] = collections.deque(sorted(self.cns))
         self._status_due = 0
@@ -192,7 +202,7 @@ class ManagingNode:
                          relative_time=(t_mono - self._start_mono) // 1000)
             self.t.send(fr.encode(soc), Group.SOC)
             rd = st == S.OPERATIONAL
-            after = self.after_slot
+            after = self.hooks.after_slot
             for node, view in self.cns.items():
                 if view.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL):
                     self._poll_cn(view, rd)
@@ -200,7 +210,7 @@ class ManagingNode:
                     fn(node)
         self._async_phase(t_mono)
         self._boot_step()
-        for fn in self.on_cycle:
+        for fn in self.hooks.on_cycle:
             fn(self)
 
     def _poll_cn(self, view: CnView, rd: bool) -> None:
@@ -263,7 +273,7 @@ class ManagingNode:
         view.state = S.NMT_GS_OFF
         self.send_nmt_command(node, NMTCommandId.NMT_RESET_NODE)
         view.boot = CnBoot.UNIDENTIFIED
-        for fn in self.on_cn_event:
+        for fn in self.hooks.on_cn_event:
             fn(node, f"lost: {reason}")
 
     # -- asynchronous phase -------------------------------------------------------------------
@@ -356,8 +366,8 @@ class ManagingNode:
         elif isinstance(frame, fr.StatusResponse):
             view.state = NMTState(frame.nmt_status) if frame.nmt_status in _STATES else view.state
             view.rs = frame.rs
-        elif isinstance(frame, fr.Sdo) and self.on_asnd is not None:
-            self.on_asnd(frame)
+        elif isinstance(frame, fr.Sdo) and self.hooks.on_asnd is not None:
+            self.hooks.on_asnd(frame)
         elif isinstance(frame, fr.NMTRequest):
             log.info("CN %d requests NMT command 0x%02X", frame.src, frame.requested_command_id)
 
@@ -376,7 +386,8 @@ class ManagingNode:
         view.loss_pres.count = 0
         log.info("CN %d identified (%s, state %s)", spec.node_id, ident.host_name or "?",
                  view.state.name)
-        fut = self.configure(spec.node_id) if self.configure is not None else None
+        configure = self.hooks.configure
+        fut = configure(spec.node_id) if configure is not None else None
         if fut is None:
             self._configured(view)
             return
@@ -386,7 +397,7 @@ class ManagingNode:
     def _configured(self, view: CnView) -> None:
         view.boot = CnBoot.IDENTIFIED
         view.config_future = None
-        for fn in self.on_cn_event:
+        for fn in self.hooks.on_cn_event:
             fn(view.spec.node_id, "identified")
 
     def _check_configuring(self) -> None:
@@ -428,7 +439,7 @@ class ManagingNode:
                 v.commanded = NMTCommandId.NMT_START_NODE
             elif v.state == S.OPERATIONAL and v.boot != CnBoot.OPERATIONAL:
                 v.boot = CnBoot.OPERATIONAL
-                for fn in self.on_cn_event:
+                for fn in self.hooks.on_cn_event:
                     fn(v.spec.node_id, "operational")
             elif v.state in (S.PRE_OPERATIONAL_1, S.NOT_ACTIVE) and v.commanded is not None:
                 v.commanded = None  # it fell back: boot it again

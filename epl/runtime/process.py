@@ -102,22 +102,18 @@ def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
         log.info("%s", apply_realtime(cpu=cpu))
 
 
-def run_mn(transport: Transport, cns: list[CnSpec], config: MnConfig, *, duration: float | None,
-           status_file: str | None, od: ObjectDictionary | None = None,
-           control: str | None = None,
-           setup: Callable[[ManagingNode, MnDevice | None], None] | None = None) -> dict:
-    mn = ManagingNode(transport, cns, config)
-    binding = MnDevice(mn, od) if od is not None else None
-    if setup:
-        setup(mn, binding)
+def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
+           control: str | None = None) -> dict:
+    """The MN's loop until SIGTERM/SIGINT or `duration`: status file and control socket beside."""
+    mn = device.mn
     stop = Stopper(duration)
     status = StatusWriter(status_file, lambda: mn_snapshot(mn))
     status.start()
     server = None
-    if control and binding is not None:
+    if control:
         from epl.runtime.control import ControlServer
 
-        server = ControlServer(control, binding)
+        server = ControlServer(control, device)
         server.start()
     try:
         mn.run(stop)
@@ -125,29 +121,25 @@ def run_mn(transport: Transport, cns: list[CnSpec], config: MnConfig, *, duratio
         if server:
             server.stop()
         status.stop()
-        transport.close()
+        mn.t.close()
     return mn_snapshot(mn)
 
 
-def run_cn(transport: Transport, config: CnConfig, *, duration: float | None,
-           status_file: str | None, od: ObjectDictionary | None = None,
-           setup: Callable[[ControlledNode, CnDevice | None], None] | None = None,
-           idle: Callable[[ControlledNode], None] | None = None) -> dict:
-    cn = ControlledNode(transport, config)
-    binding = CnDevice(cn, od) if od is not None else None
-    if setup:
-        setup(cn, binding)
+def run_cn(device: CnDevice, *, duration: float | None, status_file: str | None) -> dict:
+    """The CN's loop until SIGTERM/SIGINT or `duration`: frames, then the application's step
+    whenever it may run (CnDevice.step); the status file beside."""
+    cn = device.cn
     stop = Stopper(duration)
     status = StatusWriter(status_file, lambda: cn_snapshot(cn))
     status.start()
+    poll, step = cn.poll, device.step
     try:
         while not stop():
-            cn.poll(0.05)
-            if idle and cn.app_may_run():
-                idle(cn)
+            poll(0.05)
+            step()
     finally:
         status.stop()
-        transport.close()
+        cn.t.close()
     return cn_snapshot(cn)
 
 

@@ -22,6 +22,7 @@ from epl.clock import now_ns
 from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od, open_node_transport, run_mn, setup_process
 from appliances.common.node_cli import node_options
+from epl.device import MnAppHooks, MnDevice
 from epl.profiles import node_profile
 
 
@@ -49,9 +50,6 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
             last[0] = row
             rows.append((now_ns(), *row))
 
-    def setup(mn, binding) -> None:
-        binding.on_process_data.append(on_process_data)
-
     halt = threading.Event()
 
     def writer() -> None:
@@ -68,8 +66,9 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     w.start()
     t = open_node_transport(kind, 240, iface, (240, 1), udp_base)
     try:
-        run_mn(t, cn_specs_from_od(od, (1,)), MnConfig(cycle_us=cycle_us), duration=duration,
-               status_file=status_file, od=od, control=control, setup=setup)
+        device = MnDevice(t, cn_specs_from_od(od, (1,)), MnConfig(cycle_us=cycle_us), od,
+                          MnAppHooks(on_process_data=on_process_data))
+        run_mn(device, duration=duration, status_file=status_file, control=control)
     finally:
         halt.set()
         w.join(5)

@@ -59,24 +59,23 @@ def cell(stream):
     hub = MemoryHub()
     cn_od = pd.object_dictionary()
     cn_od.set(0x1006, 0, CYCLE_US)
-    cn = ControlledNode(hub.attach(1), CnConfig(1, cycle_us=CYCLE_US,
-                                                identity=identity_from_od(cn_od)))
-    binding_cn = CnDevice(cn, cn_od)
+    device = CnDevice(hub.attach(1), CnConfig(1, cycle_us=CYCLE_US,
+                                              identity=identity_from_od(cn_od)), cn_od)
+    cn = device.cn
     app = CameraApp(cn_od)
-    hooks = CameraNodeHooks(app)
-    hooks.setup(cn, binding_cn)
+    CameraNodeHooks(app).attach(device)
     mn_od = node_profile("mn").extended(pd.LAYOUT.mn_entries(pd.MN_BASE)).object_dictionary()
     mn_od.set(0x1006, 0, CYCLE_US)
     pd.LAYOUT.configure_mn(mn_od, 0, pd.MN_BASE)  # channel 0: CN 1 in the MN's profile
-    mn = ManagingNode(hub.attach(240), [CnSpec(1, pres_timeout_us=3000)],
-                      MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5))
-    binding = MnDevice(mn, mn_od)
+    binding = MnDevice(hub.attach(240), [CnSpec(1, pres_timeout_us=3000)],
+                       MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5), mn_od)
+    mn = binding.mn
     stop = threading.Event()
 
     def cn_loop() -> None:
         while not stop.is_set():
             cn.poll(0.005)
-            hooks.idle(cn)
+            device.step()
 
     threads = [threading.Thread(target=cn_loop, daemon=True),
                threading.Thread(target=mn.run, args=(stop.is_set,), daemon=True)]

@@ -20,7 +20,7 @@ from pathlib import Path
 import click
 
 from appliances.common import bus
-from epl.device import MnDevice
+from epl.device import MnAppHooks, MnDevice
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.runtime.process import open_node_transport
 from tests.cn_drive_node.harness import Panel, mn_dictionary, sine
@@ -78,14 +78,14 @@ class Cell:
                                            (m.t_data_ns, m["buttons"].copy())))]
         od = mn_dictionary()
         od.set(0x1006, 0, self.cycle_us)
-        self.mn = ManagingNode(
-            open_node_transport("udp", 240, None, (240, 2, 3), UDP_BASE),
-            [CnSpec(n, pres_timeout_us=max(400, self.cycle_us // 2)) for n in (2, 3)],
-            MnConfig(cycle_us=self.cycle_us))
-        self.binding = MnDevice(self.mn, od)
         self.panel = Panel(od)
         self.panel.motion = sine(0.2, 0.5)
-        self.binding.on_process_data.append(self.panel.on_cycle)
+        self.binding = MnDevice(
+            open_node_transport("udp", 240, None, (240, 2, 3), UDP_BASE),
+            [CnSpec(n, pres_timeout_us=max(400, self.cycle_us // 2)) for n in (2, 3)],
+            MnConfig(cycle_us=self.cycle_us), od,
+            MnAppHooks(on_process_data=self.panel.on_cycle))
+        self.mn = self.binding.mn
         self.mn_thread = threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
                                           daemon=True)
         self.mn_thread.start()

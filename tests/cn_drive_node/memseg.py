@@ -10,7 +10,7 @@ from appliances.cn_drive import process_data as dpd
 from appliances.cn_drive.node import DriveNode, StoWire
 from appliances.cn_io import process_data as ipd
 from appliances.cn_io.node import IoNode
-from epl.device import CnDevice, MnDevice
+from epl.device import CnDevice, MnAppHooks, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
@@ -41,22 +41,24 @@ class MemorySegment:
             cn, binding, od = self._cn(dpd.LAYOUT)
             self.drive = DriveNode(cn, binding, od, wire=self.wire,
                                    publish_angles=lambda *a: self.angles.append(a))
+            binding.attach(self.drive.app_hooks())
             self._loop(cn, self.drive.idle)
             nodes.append(dpd.NODE_ID)
         if io:
             cn, binding, od = self._cn(ipd.LAYOUT)
             self.io = IoNode(cn, binding, od, wire=self._on_wire,
                              publish_outputs=lambda *a: self.outputs_log.append(a))
+            binding.attach(self.io.app_hooks())
             self._loop(cn, self.io.idle)
             nodes.append(ipd.NODE_ID)
         self.mn_od = mn_dictionary(drive, io)
         self.mn_od.set(0x1006, 0, cycle_us)  # the MN writes it to each CN at boot
-        self.mn = ManagingNode(self.hub.attach(240),
-                               [CnSpec(n, pres_timeout_us=cycle_us // 2) for n in nodes],
-                               MnConfig(cycle_us=cycle_us, boot_listen_ms=5))
-        self.binding = MnDevice(self.mn, self.mn_od)
         self.panel = Panel(self.mn_od, drive=drive, io=io)
-        self.binding.on_process_data.append(self.panel.on_cycle)
+        self.binding = MnDevice(self.hub.attach(240),
+                                [CnSpec(n, pres_timeout_us=cycle_us // 2) for n in nodes],
+                                MnConfig(cycle_us=cycle_us, boot_listen_ms=5), self.mn_od,
+                                MnAppHooks(on_process_data=self.panel.on_cycle))
+        self.mn = self.binding.mn
         self.threads.append(threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
                                              daemon=True))
 
@@ -73,10 +75,10 @@ class MemorySegment:
         elif layout is ipd.LAYOUT:
             od.set(ipd.PARAMS, 1, 1000)  # comm timeout 1 s: a stalled host must not restart paths
         od.set(0x1006, 0, self.cycle_us)
-        cn = ControlledNode(self.hub.attach(layout.node_id),
-                            CnConfig(layout.node_id, cycle_us=self.cycle_us))
-        self.cns[layout.node_id] = cn
-        return cn, CnDevice(cn, od), od
+        device = CnDevice(self.hub.attach(layout.node_id),
+                          CnConfig(layout.node_id, cycle_us=self.cycle_us), od)
+        self.cns[layout.node_id] = device.cn
+        return device.cn, device, od
 
     def _loop(self, cn: ControlledNode, idle: Callable) -> None:
         def run() -> None:

@@ -117,7 +117,7 @@ def test_cn_leaving_operational_stops_the_axes() -> None:
         drv = seg.drive.drive
         timeouts0, missed0 = drv.counters.command_timeouts, seg.drive.stats.soc_missed_steps
         left = []
-        seg.cns[2].on_transition.append(lambda tr: left.append(tr.new))
+        seg.cns[2].nmt.listeners.append(lambda tr: left.append(tr.new))
         seg.mn.send_nmt_command(2, NMTCommandId.NMT_STOP_NODE)
         seg.wait(lambda: (seg.wire.feed(True), drv.counters.command_timeouts > timeouts0)[1], 5,
                  "command timeout")

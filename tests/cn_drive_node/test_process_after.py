@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from epl.device import MnAppHooks
 from tests.cn_drive_node.memseg import MemorySegment
 
 
@@ -12,7 +13,6 @@ from tests.cn_drive_node.memseg import MemorySegment
 @pytest.mark.parametrize("after", [None, 2])
 def test_the_step_runs_once_a_cycle_where_the_binding_says(after):
     seg = MemorySegment(drive=True, io=True)
-    seg.binding.process_after = after
     log: list[tuple] = []
     poll = seg.mn._poll_cn
 
@@ -21,7 +21,13 @@ def test_the_step_runs_once_a_cycle_where_the_binding_says(after):
         poll(view, rd)
 
     seg.mn._poll_cn = logged_poll
-    seg.binding.on_process_data.append(lambda: log.append(("step", seg.mn.counters.cycles)))
+    panel_step = seg.binding.app.on_process_data
+
+    def logged_step() -> None:
+        log.append(("step", seg.mn.counters.cycles))
+        panel_step()
+
+    seg.binding.attach(MnAppHooks(on_process_data=logged_step, process_after=after))
     with seg:
         seg.wait(seg.operational, 15, "both CNs OPERATIONAL")
         mark = len(log)

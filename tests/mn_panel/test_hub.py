@@ -56,15 +56,18 @@ class Segment:
         drive_od.set(dpd.PARAMS, 1, 5)  # 5 missed cycles before the quick stop (shared GIL)
         drive_od.set(dpd.PARAMS, 2, 250)  # STO wire timeout 250 ms: heartbeat threads, one GIL
         self.drive = DriveNode(drive_cn, drive_b, drive_od, wire=self.wire)
+        drive_b.attach(self.drive.app_hooks())
         io_cn, io_b, io_od = self._cn("cn_io")
         self.io = IoNode(io_cn, io_b, io_od,
                          wire=lambda t, closed, state, inputs: self.wire.feed(closed, t))
+        io_b.attach(self.io.app_hooks())
         self._loop(drive_cn, self.drive.idle)
         self._loop(io_cn, self.io.idle)
         self.t = self.app.wrap_transport(self.hub.attach(240))
-        self.mn = ManagingNode(self.t, cn_specs_from_od(self.od, (2, 3)),
-                               MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5))
-        self.app.setup(self.mn, MnDevice(self.mn, self.od))
+        device = MnDevice(self.t, cn_specs_from_od(self.od, (2, 3)),
+                          MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5), self.od)
+        self.app.attach(device)
+        self.mn = device.mn
         self.threads.append(threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
                                              daemon=True))
         # the plant's button sampler: both E-stops released, reset button not pressed
@@ -74,9 +77,9 @@ class Segment:
         peer = self.app.peers[name]
         od = peer.cn_object_dictionary()
         od.set(0x1006, 0, CYCLE_US)
-        cn = ControlledNode(self.hub.attach(peer.node_id), CnConfig(
-            peer.node_id, cycle_us=CYCLE_US, identity=identity_from_od(od)))
-        return cn, CnDevice(cn, od), od
+        device = CnDevice(self.hub.attach(peer.node_id), CnConfig(
+            peer.node_id, cycle_us=CYCLE_US, identity=identity_from_od(od)), od)
+        return device.cn, device, od
 
     def _loop(self, cn: ControlledNode, idle) -> None:
         def run() -> None:
