@@ -19,6 +19,7 @@ from typing import Callable, Protocol
 
 from epl import frames as fr
 from epl.clock import mono_ns
+from epl.cn_status import CnStatus
 from epl.constants import MessageType, NMTState, RequestedServiceId
 from epl.dll.errors import ThresholdCounter
 from epl.nmt import COMMAND_EVENTS, NmtEvent, Transition, cn_state_machine
@@ -117,8 +118,8 @@ class ControlledNode:
         self.nmt.listeners.append(self._on_transition)
         self.counters = CnCounters(loss_of_soc=ThresholdCounter(config.loss_soc_threshold))
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
-        self.static_errors = bytearray(8)
-        self.error_entries: list[fr.ErrorEntry] = []
+        #: the IdentResponse and StatusResponse it sends when a SoA invites it (epl.cn_status)
+        self.status = CnStatus(config)
         self._pres = bytearray(10 + config.pres_payload_size)
         self._pres_len = len(self._pres)
         self._tpdo = bytes(config.pres_payload_size)
@@ -277,9 +278,11 @@ class ControlledNode:
             return
         svc = soa.requested_service_id
         if svc == RequestedServiceId.IDENT_REQUEST:
-            self._send_asnd(self._ident_response())
+            pr_rs = self._flags_pr_rs()
+            self._send_asnd(self.status.ident_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.STATUS_REQUEST:
-            self._send_asnd(self._status_response())
+            pr_rs = self._flags_pr_rs()
+            self._send_asnd(self.status.status_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.UNSPECIFIED_INVITE and self.asnd_queue:
             self._send_asnd(self.asnd_queue.popleft())
             self._rebuild_pres()
@@ -323,24 +326,6 @@ class ControlledNode:
                             self._flags_pr_rs(), 0, n)
         self._pres[10:10 + n] = self._tpdo
         self._pres_len = 10 + n
-
-    def _ident_response(self) -> fr.IdentResponse:
-        i = self.cfg.identity
-        pr_rs = self._flags_pr_rs()
-        return fr.IdentResponse(
-            src=self.cfg.node_id, dst=fr.MN, pr=pr_rs >> 3, rs=pr_rs & 7,
-            nmt_status=int(self.nmt.state), feature_flags=self.cfg.feature_flags, mtu=300,
-            poll_in_size=self.cfg.preq_payload_size, poll_out_size=self.cfg.pres_payload_size,
-            response_time=100_000, device_type=i.device_type, vendor_id=i.vendor_id,
-            product_code=i.product_code, revision_number=i.revision_number,
-            serial_number=i.serial_number, host_name=i.host_name)
-
-    def _status_response(self) -> fr.StatusResponse:
-        pr_rs = self._flags_pr_rs()
-        return fr.StatusResponse(src=self.cfg.node_id, dst=fr.MN, pr=pr_rs >> 3, rs=pr_rs & 7,
-                                 nmt_status=int(self.nmt.state),
-                                 static_error_bit_field=bytes(self.static_errors),
-                                 error_entries=tuple(self.error_entries[-14:]))
 
     # -- NMT ------------------------------------------------------------------------------
     def _reset_communication(self) -> None:

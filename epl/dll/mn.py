@@ -7,11 +7,9 @@ SoA with one asynchronous service → the invited ASnd (or the MN's own) → idl
 grid point. A cycle whose start is already late by more than half a cycle is skipped, not sent
 late, and counted (DLL_MNCycTimeExceed, 0x1C02).
 
-Boot-up (§7.4): reduced cycle (SoA only) with IdentRequest to each configured CN; the
-IdentResponse is checked against the expected identity; when every mandatory CN is identified
-the MN enters PRE_OPERATIONAL_2 and starts the isochronous cycle; each CN reporting
-PRE_OPERATIONAL_2 gets NMTEnableReadyToOperate, each reporting READY_TO_OPERATE gets
-NMTStartNode; the MN is OPERATIONAL once every mandatory CN is.
+Boot-up (§7.4): reduced cycle (SoA only) with IdentRequest to each configured CN, then the
+isochronous cycle; what the MN asks of each CN while it boots is decided in :mod:`epl.boot`,
+which this engine calls once per cycle and on each IdentResponse / StatusResponse.
 
 A CN that misses its PRes until its threshold counter trips is dropped from the isochronous
 list, reset (NMTResetNode) and identified again; the other CNs keep cycling. (DS 301 would send
@@ -25,10 +23,10 @@ import logging
 from concurrent.futures import Future
 import struct
 from dataclasses import dataclass, field
-from enum import Enum, auto
 from typing import Callable
 
 from epl import frames as fr
+from epl.boot import BootUp, CnBoot
 from epl.clock import mono_ns, now_ns
 from epl.constants import MessageType, NMTCommandId, NMTState, RequestedServiceId
 from epl.dll.errors import ThresholdCounter
@@ -40,16 +38,6 @@ from epl.transport.base import Group, Transport
 log = logging.getLogger("epl.dll.mn")
 S = NMTState
 _PREQ_HDR = struct.Struct("<BBBxBxBxH")
-
-
-class CnBoot(Enum):
-    """Where the MN is in booting one CN (the MN's view, §7.4.2)."""
-
-    UNIDENTIFIED = auto()
-    CONFIGURING = auto()  # identity checked; the configuration (SDO) is under way
-    IDENTIFIED = auto()  # identified and configured: in the isochronous list
-    OPERATIONAL = auto()
-    LOST = auto()
 
 
 @dataclass
@@ -148,6 +136,8 @@ class ManagingNode:
         self._preq_buf = bytearray(1500)
         #: MN-side PReq→PRes time per CN, ns (the last 4096)
         self.pres_latency_ns: dict[int, SampleRing] = {n: SampleRing() for n in self.cns}
+        #: the boot-up of the CNs (epl.boot): called once per cycle and on their ASnd
+        self.boot = BootUp(self)
 
     @property
     def state(self) -> NMTState:
@@ -209,7 +199,7 @@ class ManagingNode:
                 for fn in after:
                     fn(node)
         self._async_phase(t_mono)
-        self._boot_step()
+        self.boot.step()
         for fn in self.hooks.on_cycle:
             fn(self)
 
@@ -362,92 +352,13 @@ class ManagingNode:
             return
         self.counters.asnd_received += 1
         if isinstance(frame, fr.IdentResponse):
-            self._on_ident(view, frame)
+            self.boot.on_ident(view, frame)
         elif isinstance(frame, fr.StatusResponse):
-            view.state = NMTState(frame.nmt_status) if frame.nmt_status in _STATES else view.state
-            view.rs = frame.rs
+            self.boot.on_status(view, frame)
         elif isinstance(frame, fr.Sdo) and self.hooks.on_asnd is not None:
             self.hooks.on_asnd(frame)
         elif isinstance(frame, fr.NMTRequest):
             log.info("CN %d requests NMT command 0x%02X", frame.src, frame.requested_command_id)
-
-    def _on_ident(self, view: CnView, ident: fr.IdentResponse) -> None:
-        spec = view.spec
-        view.state = NMTState(ident.nmt_status) if ident.nmt_status in _STATES else view.state
-        if view.boot != CnBoot.UNIDENTIFIED:
-            return
-        if (spec.vendor_id and ident.vendor_id != spec.vendor_id) or (
-                spec.product_code and ident.product_code != spec.product_code):
-            log.error("CN %d identity mismatch: vendor 0x%08X product 0x%08X, expected "
-                      "0x%08X 0x%08X", spec.node_id, ident.vendor_id, ident.product_code,
-                      spec.vendor_id, spec.product_code)
-            return
-        view.ident = ident
-        view.loss_pres.count = 0
-        log.info("CN %d identified (%s, state %s)", spec.node_id, ident.host_name or "?",
-                 view.state.name)
-        configure = self.hooks.configure
-        fut = configure(spec.node_id) if configure is not None else None
-        if fut is None:
-            self._configured(view)
-            return
-        view.boot = CnBoot.CONFIGURING
-        view.config_future = fut
-
-    def _configured(self, view: CnView) -> None:
-        view.boot = CnBoot.IDENTIFIED
-        view.config_future = None
-        for fn in self.hooks.on_cn_event:
-            fn(view.spec.node_id, "identified")
-
-    def _check_configuring(self) -> None:
-        for v in self.cns.values():
-            fut = v.config_future
-            if v.boot != CnBoot.CONFIGURING or fut is None or not fut.done():
-                continue
-            exc = fut.exception()
-            if exc is None:
-                log.info("CN %d configured", v.spec.node_id)
-                self._configured(v)
-            else:
-                log.error("CN %d configuration failed: %s; identifying it again",
-                          v.spec.node_id, exc)
-                v.boot = CnBoot.UNIDENTIFIED
-                v.config_future = None
-
-    # -- NMT boot logic -------------------------------------------------------------------
-    def _boot_step(self) -> None:
-        self._check_configuring()
-        st = self.nmt.state
-        mandatory = [v for v in self.cns.values() if v.spec.mandatory]
-        if st == S.PRE_OPERATIONAL_1:
-            if all(v.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL) for v in mandatory):
-                self.nmt.handle(NmtEvent.MANDATORY_CNS_IDENTIFIED)
-            return
-        if st not in (S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL):
-            return
-        for v in self.cns.values():
-            if v.boot in (CnBoot.UNIDENTIFIED, CnBoot.CONFIGURING):
-                continue
-            if (v.state == S.PRE_OPERATIONAL_2
-                    and v.commanded != NMTCommandId.NMT_ENABLE_READY_TO_OPERATE):
-                self.send_nmt_command(v.spec.node_id, NMTCommandId.NMT_ENABLE_READY_TO_OPERATE)
-                v.commanded = NMTCommandId.NMT_ENABLE_READY_TO_OPERATE
-            elif (v.state == S.READY_TO_OPERATE and st != S.PRE_OPERATIONAL_2
-                  and v.commanded != NMTCommandId.NMT_START_NODE):
-                self.send_nmt_command(v.spec.node_id, NMTCommandId.NMT_START_NODE)
-                v.commanded = NMTCommandId.NMT_START_NODE
-            elif v.state == S.OPERATIONAL and v.boot != CnBoot.OPERATIONAL:
-                v.boot = CnBoot.OPERATIONAL
-                for fn in self.hooks.on_cn_event:
-                    fn(v.spec.node_id, "operational")
-            elif v.state in (S.PRE_OPERATIONAL_1, S.NOT_ACTIVE) and v.commanded is not None:
-                v.commanded = None  # it fell back: boot it again
-        if st == S.PRE_OPERATIONAL_2 and all(
-                v.state in (S.READY_TO_OPERATE, S.OPERATIONAL) for v in mandatory):
-            self.nmt.handle(NmtEvent.MANDATORY_CNS_READY)
-        elif st == S.READY_TO_OPERATE and all(v.state == S.OPERATIONAL for v in mandatory):
-            self.nmt.handle(NmtEvent.START_OPERATION)
 
     def _on_transition(self, tr: Transition) -> None:
         log.info("MN: %s -> %s (%s, %s)", tr.old.name, tr.new.name, tr.transition_id,
