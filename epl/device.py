@@ -5,7 +5,8 @@ attaches to the node (:meth:`CnDevice.attach`, :meth:`MnDevice.attach`).
 The cycle engines (:mod:`epl.dll.mn`, :mod:`epl.dll.cn`) move bytes; this module is where the OD meets
 them, as openPOWERLINK's PDO and SDO modules sit beside its DLL:
 
-* CN: an SDO server on the OD (answers leave when the MN invites the CN); RPDO channel 0 copies
+* CN: an SDO server on the OD (answers leave when the MN invites the CN); the IdentResponse
+  reports 0x1020 VerifyConfiguration as it is; RPDO channel 0 copies
   the PReq payload into the OD, TPDO channel 0 builds the PRes payload from it after every PReq;
   0x1006 NMT_CycleLen_U32 and the 0x1C0B threshold follow SDO writes; 0x1F8C shows the NMT
   state; the DLL counters are mirrored into 0x1C0B.
@@ -61,7 +62,9 @@ class CnDevice:
         self.tpdo = TxPdo(od, 0)
         self._buf = bytearray(1490)
         hooks = CnHooks(on_rpdo=self._on_rpdo, tpdo=self._tpdo, asnd=self.sdo,
-                        on_transition=(self._on_transition,), wake_fds=app.wake_fds)
+                        on_transition=(self._on_transition,), wake_fds=app.wake_fds,
+                        verify_configuration=self._verify_configuration if 0x1020 in od
+                        else None)
         self.cn = cn = ControlledNode(transport, config, hooks)
         od.on_write(0x1006, 0, self._on_cycle_len)
         od.on_write(0x1C0B, 3, self._on_threshold)
@@ -72,6 +75,10 @@ class CnDevice:
         cn.cfg.pres_payload_size = self.tpdo.size
         cn.set_tpdo(self._tpdo())
         od.update(0x1F8C, 0, int(cn.state))
+
+    def _verify_configuration(self) -> tuple[int, int]:
+        """0x1020/1,2 as the MN last wrote them (the IdentResponse reports them)."""
+        return int(self.od.get(0x1020, 1)), int(self.od.get(0x1020, 2))
 
     def attach(self, app: CnAppHooks) -> None:
         """Attach the application: once, before the node's loop starts (the appliance's

@@ -408,6 +408,12 @@ class ErrorEntry(NamedTuple):
 _STATUS = struct.Struct("<BBB3x8s")
 #: entries that fit one ASnd frame (C_DLL_MAX_ASND_PAYL 1492 minus the 14-octet header)
 MAX_ERROR_ENTRIES = (1492 - _STATUS.size) // _ERR_ENTRY.size
+#: the shortest StatusResponse sent: ASnd header, status header and two error entries (one
+#: entry and the terminator), 58 octets, 72 on Ethernet. openPOWERLINK's MN takes a shorter
+#: one for no answer (C_DLL_MINSIZE_STATUSRES = 72 with the Ethernet header) and resets the CN;
+#: its own CN sends 72. The octets past the terminator are zero (decode reads them as padding).
+STATUS_RESPONSE_MIN_LEN = 4 + _STATUS.size + 2 * _ERR_ENTRY.size
+assert STATUS_RESPONSE_MIN_LEN == 58
 
 
 class StatusResponse(NamedTuple):
@@ -444,7 +450,11 @@ class StatusResponse(NamedTuple):
                                  e.additional_information)
             pos += _ERR_ENTRY.size
         _ERR_ENTRY.pack_into(buf, pos, 0, 0, 0, 0, 0)  # terminator
-        return pos + _ERR_ENTRY.size - offset
+        n = pos + _ERR_ENTRY.size - offset
+        if n < STATUS_RESPONSE_MIN_LEN:  # room for one entry and the terminator, zeroed
+            buf[offset + n:offset + STATUS_RESPONSE_MIN_LEN] = bytes(STATUS_RESPONSE_MIN_LEN - n)
+            n = STATUS_RESPONSE_MIN_LEN
+        return n
 
     @classmethod
     def _decode_service(cls, dst: int, src: int, body: bytes | memoryview) -> "StatusResponse":

@@ -330,6 +330,10 @@ class EPLStatusResponse(_Tail):
         StrFixedLenField("static_error_bit_field", bytes(8), 8),
         PacketListField("error_entries", [], EPLErrorEntry, next_cls_cb=_next_error_entry),
         StrFixedLenField("terminator", bytes(20), 20),
+        # the frame is sent with room for two entries at least (58 octets: openPOWERLINK's
+        # C_DLL_MINSIZE_STATUSRES), so a list with no entry carries a zeroed one after the end
+        ConditionalField(StrFixedLenField("reserved_fill", bytes(20), 20),
+                         lambda p: not p.error_entries),
     ]
 
 

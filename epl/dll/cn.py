@@ -58,6 +58,8 @@ class CnHooks:
     on_transition: tuple[Callable[[Transition], None], ...] = ()
     #: descriptors that end a wait early (an application's "data to work on"): see Pollable
     wake_fds: tuple[int, ...] = ()
+    #: VerifyConfigurationDate/Time (0x1020/1,2) for each IdentResponse
+    verify_configuration: Callable[[], tuple[int, int]] | None = None
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,7 @@ class ControlledNode:
         self.counters = CnCounters(loss_of_soc=ThresholdCounter(config.loss_soc_threshold))
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
         #: the IdentResponse and StatusResponse it sends when a SoA invites it (epl.cn_status)
-        self.status = CnStatus(config)
+        self.status = CnStatus(config, hooks.verify_configuration)
         self._pres = bytearray(10 + config.pres_payload_size)
         self._pres_len = len(self._pres)
         self._tpdo = bytes(config.pres_payload_size)
@@ -159,6 +161,11 @@ class ControlledNode:
             return True
         # not polled this cycle (or the PReq is late): after half a cycle, work anyway
         return mono_ns() - self._soc_mono > self.cfg.cycle_us * 500
+
+    def add_error(self, entry: fr.ErrorEntry) -> None:
+        """An error entry for the MN: listed in the StatusResponse, signalled by EN (§6.5)."""
+        if self.status.add_error(entry):
+            self._rebuild_pres()
 
     def queue_asnd(self, frame: fr.Frame) -> None:
         """Queue an ASnd; it leaves when the MN invites this node (UnspecifiedInvite)."""
@@ -216,6 +223,7 @@ class ControlledNode:
         except fr.DecodeError:
             self.counters.frames_undecodable += 1
             return
+        self.status.ea = preq.ea
         hooks = self.hooks
         if hooks.on_rpdo is not None and self.nmt.state == S.OPERATIONAL:
             hooks.on_rpdo(memoryview(preq.payload), preq.rd)
@@ -281,6 +289,7 @@ class ControlledNode:
             pr_rs = self._flags_pr_rs()
             self._send_asnd(self.status.ident_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.STATUS_REQUEST:
+            self.status.on_status_request(soa.er)
             pr_rs = self._flags_pr_rs()
             self._send_asnd(self.status.status_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.UNSPECIFIED_INVITE and self.asnd_queue:
@@ -320,7 +329,7 @@ class ControlledNode:
 
     def _rebuild_pres(self) -> None:
         st = self.nmt.state
-        rd = 0x01 if st == S.OPERATIONAL else 0
+        rd = (0x01 if st == S.OPERATIONAL else 0) | (fr.PRES_EN if self.status.en else 0)
         n = len(self._tpdo)
         _PRES_HDR.pack_into(self._pres, 0, 0x04, fr.BROADCAST, self.cfg.node_id, int(st), rd,
                             self._flags_pr_rs(), 0, n)
@@ -329,6 +338,7 @@ class ControlledNode:
 
     # -- NMT ------------------------------------------------------------------------------
     def _reset_communication(self) -> None:
+        self.status.reset()
         self.counters.loss_of_soc.count = 0
         self._next_soc_ns = None
         self.asnd_queue.clear()

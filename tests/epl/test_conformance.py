@@ -293,9 +293,10 @@ def _expected_asnd(f: epl.Frame, padding: int) -> dict[str, tuple]:
                 p + "vendorext2": (_hex, f.vendor_specific_ext2)}
     if kind == "StatusResponse":
         p = "epl.asnd.sres."
-        # Wireshark lists every whole 20 octets after the header as an entry: the terminator
-        # and any padding included
-        extra = [epl.ErrorEntry(0, 0, 0, 0)] * (1 + padding // 20)
+        # Wireshark lists every whole 20 octets after the 18-octet header as an entry: the
+        # terminator, the zeroed entry up to STATUS_RESPONSE_MIN_LEN and any padding included
+        listed = (len(f.encode()) + padding - 18) // 20
+        extra = [epl.ErrorEntry(0, 0, 0, 0)] * (listed - len(f.error_entries))
         entries = list(f.error_entries) + extra
         seb = f.static_error_bit_field
         return {p + "en": (_bool, f.en), p + "ec": (_bool, f.ec), p + "pr": (_int, f.pr),

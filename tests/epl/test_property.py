@@ -161,8 +161,9 @@ def test_reserved_mask_marks_the_declared_reserved_bits() -> None:
     mask = reserved_mask(epl.PRes(src=1, payload=b"ab").encode())
     assert (mask[4], mask[5], mask[7]) == (0xCE, 0xC0, 0xFF) and mask[10:] == bytes(2)
     # StatusResponse: the terminator entry is ignored after its EntryType
+    # (at 18..37), and the zeroed entry after it that fills the frame to 58 octets is ignored
     mask = reserved_mask(epl.StatusResponse(src=1).encode())
-    assert mask[-20:-18] == bytes(2) and set(mask[-18:]) == {0xFF}
+    assert len(mask) == 58 and mask[18:20] == bytes(2) and set(mask[20:]) == {0xFF}
     assert mask[7:10] == b"\xff" * 3
 
 
