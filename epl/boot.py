@@ -1,20 +1,38 @@
 """The MN's boot-up of its CNs (DS 301 §7.4.2), apart from the MN's cycle engine.
 
 The cycle engine (:mod:`epl.dll.mn`) moves frames; this module decides what the MN asks of each
-CN while it boots: identify it (IdentResponse checked against the expected identity), configure
-it (the device's SDO download), then NMTEnableReadyToOperate and NMTStartNode as the CN reports
-PRE_OPERATIONAL_2 and READY_TO_OPERATE, and the MN's own NMT steps (NMT_MT3..MT5) once every
-mandatory CN is that far. The engine calls it at fixed points only: :meth:`BootUp.step` once per
-cycle after the asynchronous phase, :meth:`BootUp.on_ident` / :meth:`BootUp.on_status` for each
-IdentResponse / StatusResponse from a CN.
+CN while it boots. The engine calls it at fixed points only: :meth:`BootUp.step` once per cycle
+after the asynchronous phase, :meth:`BootUp.on_ident` / :meth:`BootUp.on_status` for each
+IdentResponse / StatusResponse from a CN, :meth:`BootUp.lost` when the DLL drops a CN.
+
+Each CN goes through the steps of :class:`Step`; every step that waits for the CN has its
+NMT_BootTime_REC (0x1F89) timeout and one way out when it expires: NMTResetNode and start over
+(the step's NMT command is also sent again while the CN has not moved, a lost command costs a
+resend interval, not the boot). Nothing of an earlier attempt is taken for the current one:
+
+* the configuration is a future of this attempt; a reset drops it (the device closes its SDO
+  connection to the CN), a late confirmation of an old one is never looked at;
+* after NMTResetNode the MN waits for an IdentResponse from a reset CN (NOT_ACTIVE,
+  PRE_OPERATIONAL_1, or PRE_OPERATIONAL_2 once the MN sends SoCs) sent after the reset: one in a
+  later state means the reset was lost, and it is sent again;
+* a step advances only on the state its own command leads to (READY_TO_OPERATE after this
+  attempt's NMTEnableReadyToOperate ...); a CN that reports an earlier state than it had reached
+  in this attempt fell back, and is reset.
+
+The expected identity (0x1F84..0x1F88, per CN) is checked field by field; 0 means "do not
+check", as openPOWERLINK's MN reads it. A mismatch is logged once, with what was expected and
+what came, and the CN stays unidentified (asked again; a corrected device or configuration
+boots).
 """
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass, field
 from enum import Enum, auto
 from typing import TYPE_CHECKING
 
 from epl import frames as fr
+from epl.clock import mono_ns
 from epl.constants import NMTCommandId, NMTState
 from epl.nmt import NmtEvent
 
@@ -24,10 +42,13 @@ if TYPE_CHECKING:
 log = logging.getLogger("epl.dll.mn")
 S = NMTState
 _STATES = frozenset(int(s) for s in NMTState)
+_ISOCHRONOUS_MN = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
 
 
 class CnBoot(Enum):
-    """Where the MN is in booting one CN (the MN's view, §7.4.2)."""
+    """Where the MN is in booting one CN, as the cycle engine needs it: who is asked to
+    identify itself (UNIDENTIFIED), who is polled in the isochronous phase (IDENTIFIED,
+    OPERATIONAL). The finer step is :class:`Step`."""
 
     UNIDENTIFIED = auto()
     CONFIGURING = auto()  # identity checked; the configuration (SDO) is under way
@@ -36,93 +57,295 @@ class CnBoot(Enum):
     LOST = auto()
 
 
+class Step(Enum):
+    """One CN's boot step (§7.4.2.2: BOOT_STEP1 identification and configuration, BOOT_STEP2
+    NMTEnableReadyToOperate, then NMTStartNode), each with the 0x1F89 entry that bounds it."""
+
+    IDENTIFY = auto()  # IdentRequests until an IdentResponse passes the checks
+    RESET = auto()  # NMTResetNode sent: wait for it to identify again (MNIdentificationTimeout)
+    CONFIGURE = auto()  # the device's SDO configuration (MNConfigurationTimeout)
+    WAIT_PREOP2 = auto()  # polled; the CN must reach PRE_OPERATIONAL_2 (MNTimeoutPreOp2)
+    ENABLE_RTO = auto()  # NMTEnableReadyToOperate sent: READY_TO_OPERATE (MNTimeoutReadyToOp)
+    WAIT_START = auto()  # READY_TO_OPERATE: until the MN leaves PRE_OPERATIONAL_2
+    START = auto()  # NMTStartNode sent: OPERATIONAL (MNStartCNTimeout)
+    OPERATIONAL = auto()
+
+
+_COARSE = {Step.IDENTIFY: CnBoot.UNIDENTIFIED, Step.RESET: CnBoot.UNIDENTIFIED,
+           Step.CONFIGURE: CnBoot.CONFIGURING, Step.WAIT_PREOP2: CnBoot.IDENTIFIED,
+           Step.ENABLE_RTO: CnBoot.IDENTIFIED, Step.WAIT_START: CnBoot.IDENTIFIED,
+           Step.START: CnBoot.IDENTIFIED, Step.OPERATIONAL: CnBoot.OPERATIONAL}
+#: the order of the CN states a boot goes through (a report below the reached one: fell back)
+_RANK = {S.NOT_ACTIVE: 0, S.PRE_OPERATIONAL_1: 1, S.PRE_OPERATIONAL_2: 2,
+         S.READY_TO_OPERATE: 3, S.OPERATIONAL: 4}
+
+
+@dataclass(frozen=True)
+class BootTimes:
+    """NMT_BootTime_REC (0x1F89), µs. 0 = no timeout for that step."""
+
+    wait_not_active_us: int = 50_000  # /1 MNWaitNotAct_U32 (the cell listens 50 ms)
+    timeout_preop1_us: int = 500_000  # /2 MNTimeoutPreOp1_U32
+    wait_preop1_us: int = 500_000  # /3 MNWaitPreOp1_U32
+    timeout_preop2_us: int = 5_000_000  # /4 MNTimeoutPreOp2_U32
+    timeout_ready_to_op_us: int = 2_000_000  # /5 MNTimeoutReadyToOp_U32
+    identification_timeout_us: int = 2_000_000  # /6 MNIdentificationTimeout_U32
+    software_timeout_us: int = 0  # /7 MNSoftwareTimeout_U32 (no software update here)
+    configuration_timeout_us: int = 10_000_000  # /8 MNConfigurationTimeout_U32
+    start_cn_timeout_us: int = 2_000_000  # /9 MNStartCNTimeout_U32
+
+    @classmethod
+    def from_od(cls, od) -> "BootTimes":
+        """From the MN's 0x1F89 (missing sub-entries keep their default)."""
+        vals = {}
+        for sub, name in enumerate(BOOT_TIME_FIELDS, 1):
+            try:
+                vals[name] = int(od.get(0x1F89, sub))
+            except (KeyError, Exception):  # noqa: BLE001 - an OD without that sub-entry
+                continue
+        return cls(**vals)
+
+
+#: BootTimes field of each 0x1F89 sub-index, from 1
+BOOT_TIME_FIELDS = ("wait_not_active_us", "timeout_preop1_us", "wait_preop1_us",
+                    "timeout_preop2_us", "timeout_ready_to_op_us",
+                    "identification_timeout_us", "software_timeout_us",
+                    "configuration_timeout_us", "start_cn_timeout_us")
+
+
+@dataclass
+class CnBootState:
+    """The boot-up of one CN: its step, since when, and the attempt it belongs to."""
+
+    step: Step = Step.IDENTIFY
+    attempt: int = 1
+    since_ns: int = 0  # the step began (its timeout runs from here)
+    sent_ns: int = 0  # the step's NMT command (or reset) last left
+    reached: int = -1  # highest _RANK reported in this attempt
+    mismatch: tuple | None = None  # the last identity mismatch logged
+    resets: int = 0
+    timeouts: dict[str, int] = field(default_factory=dict)  # step name -> expiries
+
+
 class BootUp:
     """The boot-up of every CN of one MN."""
 
-    def __init__(self, mn: "ManagingNode") -> None:
+    def __init__(self, mn: "ManagingNode", times: BootTimes | None = None) -> None:
         self.mn = mn
+        self.times = times or BootTimes()
+        self.cn: dict[int, CnBootState] = {n: CnBootState() for n in mn.cns}
+        cyc = mn.cfg.cycle_us * 1000
+        #: an NMT command is sent again when the CN has not moved after this long
+        self.resend_ns = max(20 * cyc, 100_000_000)
+        #: answers sent before a reset may still be on their way this long after it
+        self.reset_guard_ns = max(3 * cyc, 20_000_000)
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _enter(self, view: "CnView", step: Step, now: int | None = None) -> None:
+        rec = self.cn[view.spec.node_id]
+        rec.step = step
+        rec.since_ns = rec.sent_ns = mono_ns() if now is None else now
+        view.boot = _COARSE[step]
+
+    def _command(self, view: "CnView", command: NMTCommandId, now: int) -> None:
+        self.mn.send_nmt_command(view.spec.node_id, command)
+        view.commanded = command
+        self.cn[view.spec.node_id].sent_ns = now
+
+    def _event(self, node: int, what: str) -> None:
+        for fn in self.mn.hooks.on_cn_event:
+            fn(node, what)
+
+    def reset(self, view: "CnView", reason: str, *, event: str = "reset") -> None:
+        """NMTResetNode, and boot the CN again from the start (a new attempt)."""
+        node = view.spec.node_id
+        rec = self.cn[node]
+        rec.attempt += 1
+        rec.resets += 1
+        rec.reached = -1
+        view.config_future = None
+        view.ident = None
+        view.state = S.NMT_GS_OFF
+        now = mono_ns()
+        self._enter(view, Step.RESET, now)
+        self._command(view, NMTCommandId.NMT_RESET_NODE, now)
+        view.commanded = None
+        self._event(node, f"{event}: {reason}")
+
+    def lost(self, view: "CnView", reason: str) -> None:
+        """The DLL dropped the CN (loss of PRes): reset it and boot it again."""
+        log.warning("CN %d lost: %s; resetting it and booting it again", view.spec.node_id,
+                    reason)
+        view.lost_count += 1
+        self.reset(view, reason, event="lost")
+
+    def _timed_out(self, view: "CnView", rec: CnBootState, what: str) -> None:
+        rec.timeouts[rec.step.name] = rec.timeouts.get(rec.step.name, 0) + 1
+        log.warning("CN %d: %s (boot step %s, attempt %d); resetting it", view.spec.node_id,
+                    what, rec.step.name, rec.attempt)
+        self.reset(view, what)
 
     # -- frames from a CN ---------------------------------------------------------------------
     def on_ident(self, view: "CnView", ident: fr.IdentResponse) -> None:
-        spec = view.spec
-        view.state = NMTState(ident.nmt_status) if ident.nmt_status in _STATES else view.state
-        if view.boot != CnBoot.UNIDENTIFIED:
+        state = NMTState(ident.nmt_status) if ident.nmt_status in _STATES else None
+        if state is not None:
+            view.state = state
+        rec = self.cn[view.spec.node_id]
+        if rec.step not in (Step.IDENTIFY, Step.RESET):
             return
-        if (spec.vendor_id and ident.vendor_id != spec.vendor_id) or (
-                spec.product_code and ident.product_code != spec.product_code):
-            log.error("CN %d identity mismatch: vendor 0x%08X product 0x%08X, expected "
-                      "0x%08X 0x%08X", spec.node_id, ident.vendor_id, ident.product_code,
-                      spec.vendor_id, spec.product_code)
+        now = mono_ns()
+        fresh = state in (S.NOT_ACTIVE, S.PRE_OPERATIONAL_1) or (
+            state == S.PRE_OPERATIONAL_2 and self.mn.nmt.state in _ISOCHRONOUS_MN)
+        if rec.step == Step.RESET:
+            if now - rec.sent_ns < self.reset_guard_ns:
+                return  # may have left before the reset did
+            if not fresh:  # the reset did not arrive: it is still where it was
+                if now - rec.sent_ns >= self.resend_ns:
+                    self._command(view, NMTCommandId.NMT_RESET_NODE, now)
+                    view.commanded = None
+                return
+        elif not fresh:
+            # booted by an earlier MN (or its reset was lost): start it from its reset
+            log.info("CN %d answers in %s: resetting it before booting it", view.spec.node_id,
+                     state.name if state is not None else f"0x{ident.nmt_status:02X}")
+            self.reset(view, "not in a boot state at identification")
+            return
+        if not self._identity_ok(view, ident, rec):
             return
         view.ident = ident
         view.loss_pres.count = 0
-        log.info("CN %d identified (%s, state %s)", spec.node_id, ident.host_name or "?",
+        rec.reached = _RANK.get(state, -1) if state is not None else -1
+        log.info("CN %d identified (%s, state %s)", view.spec.node_id, ident.host_name or "?",
                  view.state.name)
         configure = self.mn.hooks.configure
-        fut = configure(spec.node_id) if configure is not None else None
+        fut = configure(view.spec.node_id) if configure is not None else None
         if fut is None:
-            self._configured(view)
+            self._configured(view, now)
             return
-        view.boot = CnBoot.CONFIGURING
         view.config_future = fut
+        self._enter(view, Step.CONFIGURE, now)
+
+    def _identity_ok(self, view: "CnView", ident: fr.IdentResponse, rec: CnBootState) -> bool:
+        spec = view.spec
+        wrong = tuple((name, obj, want, got) for name, obj, want, got in (
+            ("DeviceType", "0x1F84", spec.device_type, ident.device_type),
+            ("VendorId", "0x1F85", spec.vendor_id, ident.vendor_id),
+            ("ProductCode", "0x1F86", spec.product_code, ident.product_code),
+            ("RevisionNo", "0x1F87", spec.revision_number, ident.revision_number),
+            ("SerialNo", "0x1F88", spec.serial_number, ident.serial_number),
+        ) if want and want != got)
+        if not wrong:
+            if rec.mismatch is not None:
+                log.info("CN %d: identity now as expected", spec.node_id)
+            rec.mismatch = None
+            return True
+        if wrong != rec.mismatch:
+            rec.mismatch = wrong
+            log.error("CN %d identity mismatch, not booted: %s (0 in the list: not checked)",
+                      spec.node_id, "; ".join(f"{name} expected 0x{want:08X} ({obj}/{spec.node_id})"
+                                              f", received 0x{got:08X}"
+                                              for name, obj, want, got in wrong))
+            self._event(spec.node_id, "identity mismatch")
+        return False
 
     def on_status(self, view: "CnView", frame: fr.StatusResponse) -> None:
+        rec = self.cn[view.spec.node_id]
+        if rec.step == Step.RESET:
+            return  # what it says may predate the reset; it identifies itself again
         view.state = NMTState(frame.nmt_status) if frame.nmt_status in _STATES else view.state
         view.rs = frame.rs
 
     # -- once per cycle -----------------------------------------------------------------------
-    def _configured(self, view: "CnView") -> None:
-        view.boot = CnBoot.IDENTIFIED
+    def _configured(self, view: "CnView", now: int) -> None:
         view.config_future = None
-        for fn in self.mn.hooks.on_cn_event:
-            fn(view.spec.node_id, "identified")
+        self._enter(view, Step.WAIT_PREOP2, now)
+        self._event(view.spec.node_id, "identified")
 
-    def _check_configuring(self) -> None:
-        for v in self.mn.cns.values():
-            fut = v.config_future
-            if v.boot != CnBoot.CONFIGURING or fut is None or not fut.done():
-                continue
-            exc = fut.exception()
-            if exc is None:
-                log.info("CN %d configured", v.spec.node_id)
-                self._configured(v)
-            else:
-                log.error("CN %d configuration failed: %s; identifying it again",
-                          v.spec.node_id, exc)
-                v.boot = CnBoot.UNIDENTIFIED
-                v.config_future = None
+    def _timeout_ns(self, step: Step) -> int:
+        t = self.times
+        us = {Step.RESET: t.identification_timeout_us,
+              Step.CONFIGURE: t.configuration_timeout_us,
+              Step.WAIT_PREOP2: t.timeout_preop2_us,
+              Step.ENABLE_RTO: t.timeout_ready_to_op_us,
+              Step.START: t.start_cn_timeout_us}.get(step, 0)
+        return us * 1000
+
+    def _cn_step(self, view: "CnView", rec: CnBootState, mn_state: NMTState, now: int) -> None:
+        step = rec.step
+        timeout = self._timeout_ns(step)
+        if step == Step.IDENTIFY:
+            return
+        if step == Step.RESET:
+            if timeout and now - rec.sent_ns >= timeout:  # no answer: send the reset again
+                rec.timeouts[step.name] = rec.timeouts.get(step.name, 0) + 1
+                self._command(view, NMTCommandId.NMT_RESET_NODE, now)
+                view.commanded = None
+            return
+        if step == Step.CONFIGURE:
+            fut = view.config_future
+            if fut is not None and fut.done():
+                exc = fut.exception()
+                if exc is None:
+                    log.info("CN %d configured", view.spec.node_id)
+                    self._configured(view, now)
+                else:
+                    log.error("CN %d configuration failed: %s; resetting it", view.spec.node_id,
+                              exc)
+                    self.reset(view, f"configuration failed: {exc}")
+            elif timeout and now - rec.since_ns >= timeout:
+                self._timed_out(view, rec, "configuration timed out (0x1F89/8)")
+            return
+        rank = _RANK.get(view.state, -1)
+        if rank >= 0:
+            if rank < rec.reached and rec.reached >= _RANK[S.PRE_OPERATIONAL_2]:
+                self.reset(view, f"fell back to {view.state.name}")
+                return
+            rec.reached = max(rec.reached, rank)
+        if mn_state not in _ISOCHRONOUS_MN:
+            return
+        if step == Step.WAIT_PREOP2:
+            if view.state == S.PRE_OPERATIONAL_2:
+                self._enter(view, Step.ENABLE_RTO, now)
+                self._command(view, NMTCommandId.NMT_ENABLE_READY_TO_OPERATE, now)
+            elif timeout and now - rec.since_ns >= timeout:
+                self._timed_out(view, rec, "no PRE_OPERATIONAL_2 (0x1F89/4)")
+        elif step == Step.ENABLE_RTO:
+            if view.state == S.READY_TO_OPERATE:
+                self._enter(view, Step.WAIT_START, now)
+            elif timeout and now - rec.since_ns >= timeout:
+                self._timed_out(view, rec, "no READY_TO_OPERATE (0x1F89/5)")
+            elif now - rec.sent_ns >= self.resend_ns:
+                self._command(view, NMTCommandId.NMT_ENABLE_READY_TO_OPERATE, now)
+        elif step == Step.WAIT_START:
+            if mn_state != S.PRE_OPERATIONAL_2:
+                self._enter(view, Step.START, now)
+                self._command(view, NMTCommandId.NMT_START_NODE, now)
+        elif step == Step.START:
+            if view.state == S.OPERATIONAL:
+                self._enter(view, Step.OPERATIONAL, now)
+                self._event(view.spec.node_id, "operational")
+            elif timeout and now - rec.since_ns >= timeout:
+                self._timed_out(view, rec, "no OPERATIONAL (0x1F89/9)")
+            elif now - rec.sent_ns >= self.resend_ns:
+                self._command(view, NMTCommandId.NMT_START_NODE, now)
+        elif step == Step.OPERATIONAL and view.state not in (S.OPERATIONAL, S.NMT_GS_OFF):
+            self.reset(view, f"left OPERATIONAL for {view.state.name}")
 
     def step(self) -> None:
         """The boot-up's work of one cycle (after the asynchronous phase)."""
         mn = self.mn
-        self._check_configuring()
+        now = mono_ns()
         st = mn.nmt.state
+        for node, view in mn.cns.items():
+            self._cn_step(view, self.cn[node], st, now)
         mandatory = [v for v in mn.cns.values() if v.spec.mandatory]
         if st == S.PRE_OPERATIONAL_1:
             if all(v.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL) for v in mandatory):
                 mn.nmt.handle(NmtEvent.MANDATORY_CNS_IDENTIFIED)
-            return
-        if st not in (S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL):
-            return
-        for v in mn.cns.values():
-            if v.boot in (CnBoot.UNIDENTIFIED, CnBoot.CONFIGURING):
-                continue
-            if (v.state == S.PRE_OPERATIONAL_2
-                    and v.commanded != NMTCommandId.NMT_ENABLE_READY_TO_OPERATE):
-                mn.send_nmt_command(v.spec.node_id, NMTCommandId.NMT_ENABLE_READY_TO_OPERATE)
-                v.commanded = NMTCommandId.NMT_ENABLE_READY_TO_OPERATE
-            elif (v.state == S.READY_TO_OPERATE and st != S.PRE_OPERATIONAL_2
-                  and v.commanded != NMTCommandId.NMT_START_NODE):
-                mn.send_nmt_command(v.spec.node_id, NMTCommandId.NMT_START_NODE)
-                v.commanded = NMTCommandId.NMT_START_NODE
-            elif v.state == S.OPERATIONAL and v.boot != CnBoot.OPERATIONAL:
-                v.boot = CnBoot.OPERATIONAL
-                for fn in mn.hooks.on_cn_event:
-                    fn(v.spec.node_id, "operational")
-            elif v.state in (S.PRE_OPERATIONAL_1, S.NOT_ACTIVE) and v.commanded is not None:
-                v.commanded = None  # it fell back: boot it again
-        if st == S.PRE_OPERATIONAL_2 and all(
-                v.state in (S.READY_TO_OPERATE, S.OPERATIONAL) for v in mandatory):
+        elif st == S.PRE_OPERATIONAL_2 and all(
+                self.cn[v.spec.node_id].step in (Step.WAIT_START, Step.START, Step.OPERATIONAL)
+                for v in mandatory):
             mn.nmt.handle(NmtEvent.MANDATORY_CNS_READY)
-        elif st == S.READY_TO_OPERATE and all(v.state == S.OPERATIONAL for v in mandatory):
+        elif st == S.READY_TO_OPERATE and all(
+                self.cn[v.spec.node_id].step == Step.OPERATIONAL for v in mandatory):
             mn.nmt.handle(NmtEvent.START_OPERATION)

@@ -184,7 +184,7 @@ class MnDevice:
         return self.sdo.write(node, 0x1006, 0, cycle)
 
     def _on_cn_event(self, node: int, what: str) -> None:
-        if what.startswith("lost"):
+        if what.startswith(("lost", "reset")):  # a new attempt: nothing late of the old one
             self.sdo.close(node)
         if self.app.on_cn_event is not None:
             self.app.on_cn_event(node, what)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from epl import frames as fr
-from epl.boot import BootUp, CnBoot
+from epl.boot import BootTimes, BootUp, CnBoot
 from epl.clock import mono_ns, now_ns
 from epl.constants import MessageType, NMTCommandId, NMTState, RequestedServiceId
 from epl.dll.errors import ThresholdCounter
@@ -46,8 +46,12 @@ class CnSpec:
 
     node_id: int
     mandatory: bool = True
-    vendor_id: int = 0  # 0: not checked
+    #: the expected identity (0x1F84..0x1F88); 0: not checked
+    vendor_id: int = 0
     product_code: int = 0
+    device_type: int = 0
+    revision_number: int = 0
+    serial_number: int = 0
     preq_payload_size: int = 36
     pres_timeout_us: int = 400  # NMT_MNCNPResTimeout_AU32 (0x1F92), here in µs
     #: DLL_MNCNLossPResThreshold_AU32 (0x1C09); see CnConfig.loss_soc_threshold for why 96
@@ -110,6 +114,8 @@ class MnConfig:
     #: cycles between StatusRequests to one CN while nothing else is asked
     status_request_interval: int = 200
     boot_listen_ms: int = 50  # NOT_ACTIVE: listen for another MN before starting
+    #: NMT_BootTime_REC (0x1F89): the timeout of each boot step of a CN (epl.boot)
+    boot_times: BootTimes = field(default_factory=BootTimes)
 
 
 class ManagingNode:
@@ -137,7 +143,7 @@ class ManagingNode:
         #: MN-side PReq→PRes time per CN, ns (the last 4096)
         self.pres_latency_ns: dict[int, SampleRing] = {n: SampleRing() for n in self.cns}
         #: the boot-up of the CNs (epl.boot): called once per cycle and on their ASnd
-        self.boot = BootUp(self)
+        self.boot = BootUp(self, self.cfg.boot_times)
 
     @property
     def state(self) -> NMTState:
@@ -255,16 +261,7 @@ class ManagingNode:
             self._drop(view, "loss of PRes (threshold counter 0x1C09 reached)")
 
     def _drop(self, view: CnView, reason: str) -> None:
-        node = view.spec.node_id
-        log.warning("CN %d lost: %s; resetting it and booting it again", node, reason)
-        view.boot = CnBoot.LOST
-        view.lost_count += 1
-        view.commanded = None
-        view.state = S.NMT_GS_OFF
-        self.send_nmt_command(node, NMTCommandId.NMT_RESET_NODE)
-        view.boot = CnBoot.UNIDENTIFIED
-        for fn in self.hooks.on_cn_event:
-            fn(node, f"lost: {reason}")
+        self.boot.lost(view, reason)  # reset it and boot it again (epl.boot)
 
     # -- asynchronous phase -------------------------------------------------------------------
     def _async_phase(self, t_mono: int) -> None:

@@ -31,12 +31,15 @@ def identity_from_od(od: ObjectDictionary) -> Identity:
 
 
 def cn_specs_from_od(od: ObjectDictionary, nodes: tuple[int, ...]) -> list[CnSpec]:
-    """The MN's expectation of each CN, from 0x1F81, 0x1F85/0x1F86, 0x1F92 and 0x1C09."""
+    """The MN's expectation of each CN, from 0x1F81, 0x1F84..0x1F88 (0: not checked), 0x1F92
+    and 0x1C09."""
     specs = []
     for n in nodes:
         specs.append(CnSpec(
             n, mandatory=bool(int(od.get(0x1F81, n)) & 0x08),
-            vendor_id=int(od.get(0x1F85, n)), product_code=int(od.get(0x1F86, n)),
+            device_type=int(od.get(0x1F84, n)), vendor_id=int(od.get(0x1F85, n)),
+            product_code=int(od.get(0x1F86, n)), revision_number=int(od.get(0x1F87, n)),
+            serial_number=int(od.get(0x1F88, n)),
             pres_timeout_us=max(1, int(od.get(0x1F92, n)) // 1000),
             loss_pres_threshold=int(od.get(0x1C09, n))))
     return specs

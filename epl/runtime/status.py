@@ -62,6 +62,8 @@ def mn_snapshot(mn: ManagingNode) -> dict:
         "counters": jsonable(mn.counters),
         "cns": {n: {"state": v.state.name, "boot": v.boot.name, "pres_received": v.pres_received,
                     "pres_missed": v.pres_missed, "lost": v.lost_count,
+                    "boot_step": mn.boot.cn[n].step.name, "boot_attempt": mn.boot.cn[n].attempt,
+                    "boot_timeouts": dict(mn.boot.cn[n].timeouts),
                     "loss_pres_cumulative": v.loss_pres.cumulative,
                     "pres_latency_us": mn.pres_latency_ns[n].summary()}
                 for n, v in mn.cns.items()},

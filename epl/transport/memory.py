@@ -37,6 +37,7 @@ class FaultAction(enum.Enum):
     DROP = "drop"
     CORRUPT = "corrupt"
     DELAY = "delay"
+    DUPLICATE = "duplicate"  # delivered now, and once more delay_s later
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,8 +65,8 @@ class Fault:
     def __post_init__(self) -> None:
         if self.action is FaultAction.CORRUPT and self.corrupt is None:
             raise ValueError("a CORRUPT fault needs a corrupt function")
-        if self.action is FaultAction.DELAY and self.delay_s <= 0:
-            raise ValueError("a DELAY fault needs delay_s > 0")
+        if self.action in (FaultAction.DELAY, FaultAction.DUPLICATE) and self.delay_s <= 0:
+            raise ValueError(f"a {self.action.name} fault needs delay_s > 0")
 
 
 @dataclass(slots=True)
@@ -155,7 +156,8 @@ class MemoryHub:
             else:
                 self.counters.delayed += 1
                 self._schedule(mono_ns() + int(fault.delay_s * 1e9), receiver, frame, src)
-                return
+                if fault.action is FaultAction.DELAY:
+                    return
         self.counters.delivered += 1
         receiver._deliver(frame, now_ns(), src)
 
