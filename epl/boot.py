@@ -17,7 +17,8 @@ resend interval, not the boot). Nothing of an earlier attempt is taken for the c
   later state means the reset was lost, and it is sent again;
 * a step advances only on the state its own command leads to (READY_TO_OPERATE after this
   attempt's NMTEnableReadyToOperate ...); a CN that reports an earlier state than it had reached
-  in this attempt fell back, and is reset.
+  after READY_TO_OPERATE fell back (lost the SoC): configured still, it is led through the
+  NMT steps again, each with its timeout.
 
 The expected identity (0x1F84..0x1F88, per CN) is checked field by field; 0 means "do not
 check", as openPOWERLINK's MN reads it. A mismatch is logged once, with what was expected and
@@ -35,6 +36,7 @@ from epl import frames as fr
 from epl.clock import mono_ns
 from epl.constants import NMTCommandId, NMTState
 from epl.nmt import NmtEvent
+from epl.sdo.errors import SdoAbortError
 
 if TYPE_CHECKING:
     from epl.dll.mn import CnView, ManagingNode
@@ -101,7 +103,7 @@ class BootTimes:
         for sub, name in enumerate(BOOT_TIME_FIELDS, 1):
             try:
                 vals[name] = int(od.get(0x1F89, sub))
-            except (KeyError, Exception):  # noqa: BLE001 - an OD without that sub-entry
+            except (KeyError, SdoAbortError):  # an OD without that sub-entry
                 continue
         return cls(**vals)
 
@@ -160,6 +162,9 @@ class BootUp:
         """NMTResetNode, and boot the CN again from the start (a new attempt)."""
         node = view.spec.node_id
         rec = self.cn[node]
+        if event == "reset":
+            log.warning("CN %d: %s (boot step %s, attempt %d); NMTResetNode, booting it again",
+                        node, reason, rec.step.name, rec.attempt)
         rec.attempt += 1
         rec.resets += 1
         rec.reached = -1
@@ -181,9 +186,15 @@ class BootUp:
 
     def _timed_out(self, view: "CnView", rec: CnBootState, what: str) -> None:
         rec.timeouts[rec.step.name] = rec.timeouts.get(rec.step.name, 0) + 1
-        log.warning("CN %d: %s (boot step %s, attempt %d); resetting it", view.spec.node_id,
-                    what, rec.step.name, rec.attempt)
         self.reset(view, what)
+
+    def sent(self, frame: fr.Frame) -> None:
+        """An ASnd of the MN's own has left: a reset's guard time runs from here (it may have
+        waited in the MN's queue for several cycles)."""
+        if isinstance(frame, fr.NMTCommand) and frame.command_id == NMTCommandId.NMT_RESET_NODE:
+            rec = self.cn.get(frame.dst)
+            if rec is not None and rec.step == Step.RESET:
+                rec.sent_ns = mono_ns()
 
     # -- frames from a CN ---------------------------------------------------------------------
     def on_ident(self, view: "CnView", ident: fr.IdentResponse) -> None:
@@ -297,8 +308,13 @@ class BootUp:
             return
         rank = _RANK.get(view.state, -1)
         if rank >= 0:
-            if rank < rec.reached and rec.reached >= _RANK[S.PRE_OPERATIONAL_2]:
-                self.reset(view, f"fell back to {view.state.name}")
+            if rank < rec.reached and rec.reached > _RANK[S.PRE_OPERATIONAL_2]:
+                # it lost the SoC (NMT_CT11) or was stopped: configured still, so it is led
+                # through BOOT_STEP2 again, each step with its timeout
+                log.warning("CN %d fell back to %s (boot step %s): booting it again from "
+                            "PRE_OPERATIONAL_2", view.spec.node_id, view.state.name, step.name)
+                rec.reached = rank
+                self._enter(view, Step.WAIT_PREOP2, now)
                 return
             rec.reached = max(rec.reached, rank)
         if mn_state not in _ISOCHRONOUS_MN:
@@ -328,8 +344,6 @@ class BootUp:
                 self._timed_out(view, rec, "no OPERATIONAL (0x1F89/9)")
             elif now - rec.sent_ns >= self.resend_ns:
                 self._command(view, NMTCommandId.NMT_START_NODE, now)
-        elif step == Step.OPERATIONAL and view.state not in (S.OPERATIONAL, S.NMT_GS_OFF):
-            self.reset(view, f"left OPERATIONAL for {view.state.name}")
 
     def step(self) -> None:
         """The boot-up's work of one cycle (after the asynchronous phase)."""

@@ -179,9 +179,39 @@ class MnDevice:
         self.mn.queue_asnd(frame)
 
     def _configure(self, node: int) -> Future:
-        """Write the cycle length to the CN (§7.4.2.2.1, the CN's configuration)."""
-        cycle = self.od.read_bytes(0x1006, 0)
-        return self.sdo.write(node, 0x1006, 0, cycle)
+        """Configure a freshly identified CN (§7.4.2.2.1): its concise DCF from 0x1F22/node
+        (a CDC loaded into the MN, epl.cdc), unless the CN reports the VerifyConfigurationDate/
+        Time the MN expects (0x1F26/0x1F27 node, not 0), then the cycle length, as
+        openPOWERLINK's configuration manager does; without a DCF the cycle length only."""
+        writes = [(0x1006, 0, self.od.read_bytes(0x1006, 0))]
+        dcf = self._dcf(node)
+        if dcf:
+            ident = self.mn.cns[node].ident
+            expected = (int(self.od.get(0x1F26, node)), int(self.od.get(0x1F27, node)))
+            got = ((ident.verify_configuration_date, ident.verify_configuration_time)
+                   if ident is not None else (0, 0))
+            if expected != (0, 0) and got == expected:
+                log.info("CN %d: configuration %08X-%08X up to date, not downloaded", node,
+                         *expected)
+            else:
+                log.info("CN %d: downloading its DCF (%d entries; it has %08X-%08X, expected "
+                         "%08X-%08X)", node, len(dcf), *got, *expected)
+                writes = list(dcf) + writes
+        return sdo_download(self.sdo, node, writes)
+
+    def _dcf(self, node: int) -> list[tuple[int, int, bytes]] | None:
+        if 0x1F22 not in self.od:
+            return None
+        raw = self.od.get(0x1F22, node)
+        if not raw:
+            return None
+        from epl.cdc import CdcError, decode
+
+        try:
+            return decode(bytes(raw))
+        except CdcError as exc:
+            log.error("CN %d: 0x1F22/%d is no concise DCF (%s); not downloaded", node, node, exc)
+            return None
 
     def _on_cn_event(self, node: int, what: str) -> None:
         if what.startswith(("lost", "reset")):  # a new attempt: nothing late of the old one
@@ -211,3 +241,28 @@ class MnDevice:
             self.app.on_process_data()
         for node, pdo in self.tpdo.items():
             mn.preq_payload[node] = pdo.pack()
+
+
+def sdo_download(sdo: SdoClient, node: int, writes: list[tuple[int, int, bytes]]) -> Future:
+    """Write ``writes`` (index, sub, data) to ``node`` one after another; the future fails
+    with the first write that fails (the rest is not sent), as a configuration manager does."""
+    done: Future = Future()
+    done.set_running_or_notify_cancel()
+    items = iter(writes)
+
+    def _next(prev: Future | None) -> None:
+        if prev is not None and prev.exception() is not None:
+            done.set_exception(prev.exception())
+            return
+        item = next(items, None)
+        if item is None:
+            done.set_result(None)
+            return
+        index, sub, data = item
+        try:
+            sdo.write(node, index, sub, data).add_done_callback(_next)
+        except ValueError as exc:
+            done.set_exception(exc)
+
+    _next(None)
+    return done

@@ -197,6 +197,21 @@ def cycle_timing(*, pres_max_latency_ns: int = 200_000, asnd_max_latency_ns: int
     ])
 
 
+def boot_time() -> Entry:
+    """NMT_BootTime_REC (0x1F89, µs): the timeout of each step of a CN's boot-up (epl.boot).
+    Sub 1..5 as openPOWERLINK's MN declares them; 6..9 DS 301's further MN timeouts. The
+    defaults are epl.boot.BootTimes' (MNWaitNotAct 50 ms: the cell listens that long)."""
+    from epl.boot import BOOT_TIME_FIELDS, BootTimes
+
+    names = ("MNWaitNotAct_U32", "MNTimeoutPreOp1_U32", "MNWaitPreOp1_U32",
+             "MNTimeoutPreOp2_U32", "MNTimeoutReadyToOp_U32", "MNIdentificationTimeout_U32",
+             "MNSoftwareTimeout_U32", "MNConfigurationTimeout_U32", "MNStartCNTimeout_U32")
+    d = BootTimes()
+    return record(0x1F89, "NMT_BootTime_REC", [
+        Var(i, n, T.UNSIGNED32, RW, getattr(d, f)) for i, (n, f) in
+        enumerate(zip(names, BOOT_TIME_FIELDS), 1)])
+
+
 def cn_communication(node_id: int, ident: DeviceIdentity, *, cycle_len_us: int = CYCLE_LEN_US,
                      loss_threshold: int = CELL_LOSS_THRESHOLD,
                      features: int = CELL_FEATURES) -> list[Entry]:
@@ -260,6 +275,10 @@ def mn_communication(node_id: int, ident: DeviceIdentity, cns: Sequence[tuple[in
                       {n: i.serial_number for n, i in cns}),
         _per_cn_array(0x1F92, "NMT_MNCNPResTimeout_AU32", "CNPResTimeout", RW,
                       {n: pres_timeout_ns for n in ids}, pres_timeout_ns),
+        boot_time(),
+        array(0x1F22, "CFM_ConciseDcfList_ADOM", T.DOMAIN, NODES, "CNConciseDcfData", RW),
+        _per_cn_array(0x1F26, "CFM_ExpConfDateList_AU32", "CNConfigurationDate", RW, {}),
+        _per_cn_array(0x1F27, "CFM_ExpConfTimeList_AU32", "CNConfigurationTime", RW, {}),
     ]
     entries += _nmt_common(node_id, features)
     return entries

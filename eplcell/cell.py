@@ -215,6 +215,8 @@ class Cell:
             from epltools.netns import Segment
 
             nodes = tuple(APPLIANCES[a] for a in self.appliances if APPLIANCES[a] is not None)
+            # foreign CNs (`eplcell up --cns`): a host on the segment each, for the user's device
+            nodes += tuple(n for n in self.options.foreign_nodes() if n not in nodes)
             hosts = tuple(a for a in self.appliances if APPLIANCES[a] is None)
             self.segment = Segment(nodes, hosts).open()
             self.topology.bridge_netns = self.segment.bridge_netns

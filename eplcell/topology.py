@@ -47,6 +47,29 @@ class CellOptions:
     operator_ack: bool = True
     #: the panel's HMI web server port (HMI, issue 9); it listens on the panel's own address
     hmi_port: int = 8080
+    #: boot the panel from this CDC (`eplcell cdc`): its CN list, cycle and each CN's DCF
+    cdc: str | None = None
+    #: foreign CNs on the segment besides the cell's (`--cns`: N, N=any, N=VENDOR:PRODUCT)
+    foreign_cns: str = ""
+
+    def panel_cns(self, names: tuple[str, ...]) -> str:
+        """The panel's --cns: the cell's CNs in this run, the foreign ones, or the CDC's."""
+        if self.cdc:
+            from epl.cdc import Cdc
+
+            with open(self.cdc, "rb") as f:
+                nodes = sorted(Cdc.parse(f.read()).nodes())
+            foreign = {t.partition("=")[0]: t for t in self.foreign_cns.split(",") if t}
+            return ",".join(foreign.get(str(n), str(n)) for n in nodes)
+        own = [str(APPLIANCES[n]) for n in START_ORDER if n in names
+               and APPLIANCES[n] not in (None, 240)]
+        extra = [t.strip() for t in self.foreign_cns.split(",") if t.strip()]
+        replaced = {t.partition("=")[0] for t in extra}
+        return ",".join([n for n in own if n not in replaced] + extra)
+
+    def foreign_nodes(self) -> tuple[int, ...]:
+        """Node IDs of the foreign CNs: each gets a host on the segment, nothing started."""
+        return tuple(int(t.partition("=")[0]) for t in self.foreign_cns.split(",") if t.strip())
 
 
 @dataclass
@@ -120,6 +143,10 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a += ["--seed", str(opts.seed)]
     if s.name == "mn_panel":
         a += ["--control", str(run_dir / "mn_panel.sock")]
+        if opts.cdc or opts.foreign_cns:
+            a += ["--cns", opts.panel_cns(tuple(APPLIANCES))]
+        if opts.cdc:
+            a += ["--cdc", opts.cdc]
         if s.modbus_listen:
             host, port = s.modbus_listen.rsplit(":", 1)
             a += ["--modbus-host", host, "--modbus-port", port]

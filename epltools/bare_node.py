@@ -11,6 +11,7 @@ import click
 from appliances.common.node_cli import node_options, node_transport
 from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig
+from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
 from epl.profiles import node_profile
 from epl.runtime.process import (cn_specs_from_od, identity_from_od, run_cn, run_mn,
@@ -31,19 +32,30 @@ def cli() -> None:
               help="override 0x1C09 for every CN (DS 301 default: 15)")
 @click.option("--control", type=click.Path(dir_okay=False), default=None,
               help="UNIX socket for `eplcell sdo` and friends")
+@click.option("--cdc", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="boot from this CDC (mnobd.cdc): its CNs, cycle and each CN's DCF")
 def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
-           pres_timeout_us, loss_threshold, control) -> None:
+           pres_timeout_us, loss_threshold, control, cdc) -> None:
     setup_process(log_level, rt, cpu)
     nodes = tuple(int(n) for n in cns.split(",") if n)
     od = node_profile("mn").object_dictionary()
     od.set(0x1006, 0, cycle_us)
+    if cdc:
+        from epl.cdc import CdcError, load_into_mn
+
+        try:
+            nodes = load_into_mn(od, cdc)
+        except (CdcError, OSError) as exc:
+            raise click.ClickException(f"--cdc: {exc}")
+        cycle_us = int(od.get(0x1006))
     for n in nodes:
         if pres_timeout_us is not None:
             od.set(0x1F92, n, pres_timeout_us * 1000)
         if loss_threshold is not None:
             od.set(0x1C09, n, loss_threshold)
     t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
-    device = MnDevice(t, cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us), od)
+    device = MnDevice(t, cn_specs_from_od(od, nodes), MnConfig(
+        cycle_us=cycle_us, boot_times=BootTimes.from_od(od)), od)
     run_mn(device, duration=duration, status_file=status_file, control=control)
 
 

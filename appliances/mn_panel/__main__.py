@@ -12,6 +12,7 @@ import click
 
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source
+from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
 from epl.device import MnDevice
 from epl.runtime.process import cn_specs_from_od, run_mn, setup_process
@@ -23,7 +24,7 @@ SPEEDS = {"low": 0, "medium": 1, "high": 2}
 
 def _nodes(text: str) -> tuple[int, ...]:
     try:
-        nodes = tuple(int(n) for n in text.split(",") if n.strip())
+        nodes = tuple(int(n.partition("=")[0]) for n in text.split(",") if n.strip())
     except ValueError:
         raise click.BadParameter(f"{text!r}: give node IDs like 1,2,3", param_hint="--cns")
     if not nodes or any(not 1 <= n <= 239 for n in nodes) or len(set(nodes)) != len(nodes):
@@ -33,7 +34,12 @@ def _nodes(text: str) -> tuple[int, ...]:
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @node_options
-@click.option("--cns", default="1,2,3", show_default=True, help="node IDs of the CNs")
+@click.option("--cns", default="1,2,3", show_default=True,
+              help="node IDs of the CNs; N=any (no identity check) or N=VENDOR:PRODUCT for a "
+                   "foreign device")
+@click.option("--cdc", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="boot from this CDC: its CN list, cycle, PRes timeouts and each CN's DCF "
+                   "(the panel keeps its own PDO channels)")
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
               help="override 0x1F92 for every CN")
 @click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
@@ -59,7 +65,7 @@ def _nodes(text: str) -> tuple[int, ...]:
 @click.option("--hmi-token-file", type=click.Path(dir_okay=False), default=None,
               help="operator token for HMI changes (created, random, if absent); "
                    "without it the HMI is view only")
-def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
+def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns, cdc,
          pres_timeout_us, loss_threshold, control, source, path_, speed, light, modbus_host,
          modbus_port, pres_spin_us, hmi_host, hmi_port, hmi_token_file) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
@@ -77,6 +83,27 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     except (ValueError, KeyError) as exc:
         raise click.UsageError(str(exc))
     od = app.build_od(cycle_us)
+    if cdc:
+        from epl.cdc import CdcError, load_into_mn
+
+        try:
+            cdc_nodes = load_into_mn(od, cdc, keep_pdo=True)
+        except (CdcError, OSError) as exc:
+            raise click.ClickException(f"--cdc: {exc}")
+        if set(cdc_nodes) != set(nodes):
+            raise click.UsageError(f"--cdc assigns CNs {','.join(map(str, cdc_nodes))}: give "
+                                   "the same in --cns")
+        cycle_us = int(od.get(0x1006))
+    for item in (t.strip() for t in cns.split(",") if "=" in t):
+        # a foreign device at this node ID: what to expect of it (any: nothing), optional
+        from eplcell.commands.cdc import parse_cns
+
+        for n, ident in parse_cns(item).items():
+            vendor, product = ident if ident else (0, 0)
+            for index, v in ((0x1F84, 0), (0x1F85, vendor), (0x1F86, product), (0x1F87, 0),
+                             (0x1F88, 0)):
+                od.set(index, n, v)
+            od.set(0x1F81, n, int(od.get(0x1F81, n)) & ~0x08 | 0x8000_0007)
     for n in nodes:
         if pres_timeout_us is not None:
             od.set(0x1F92, n, pres_timeout_us * 1000)
@@ -95,7 +122,8 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     app.start_status(status_file)
     try:
         device = MnDevice(app.wrap_transport(t), cn_specs_from_od(od, nodes),
-                          MnConfig(cycle_us=cycle_us, pres_spin_us=pres_spin_us), od)
+                          MnConfig(cycle_us=cycle_us, pres_spin_us=pres_spin_us,
+                                   boot_times=BootTimes.from_od(od)), od)
         app.attach(device)
         run_mn(device, duration=duration, status_file=status_file, control=control)
     finally:

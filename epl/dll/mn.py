@@ -273,6 +273,7 @@ class ManagingNode:
         if target == self.node_id:
             frame = self.asnd_queue.popleft()
             self.t.send(fr.encode(frame), Group.ASND)  # C_DLL_MULTICAST_ASND
+            self.boot.sent(frame)
             return
         if svc == RequestedServiceId.NO_SERVICE:
             self._drain(0.0)

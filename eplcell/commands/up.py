@@ -76,10 +76,15 @@ def _default_run_dir() -> str:
 @click.option("--seed", type=int, default=None)
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
+@click.option("--cdc", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="boot the panel from this CDC (`eplcell cdc`): CNs, cycle, each CN's DCF")
+@click.option("--cns", "foreign_cns", default="",
+              help="foreign CNs on the segment: N, N=any (no identity check), "
+                   "N=VENDOR:PRODUCT; each gets a host (namespace) of its own, see docs/interop.md")
 def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
-            report_path: str | None) -> None:
+            report_path: str | None, cdc: str | None, foreign_cns: str) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     why_not = can_use_netns()
@@ -99,8 +104,16 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         # six processes on two cores: without SCHED_FIFO the MN skipped 31 % of its 1 ms
         # cycles and dropped each CN ~1/s; with it, 0 drops (docs/BENCHMARKS.md, whole cell)
         rt = transport == "raw"
+    from eplcell.commands.cdc import parse_cns
+
+    parse_cns(foreign_cns)  # a bad item: one line, exit 2
+    if foreign_cns:
+        # a foreign device in place of a cell CN: that appliance is not started
+        replaced = {int(t.partition("=")[0]) for t in foreign_cns.split(",") if t.strip()}
+        names = tuple(n for n in names if APPLIANCES[n] not in replaced)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
-                       speed=speed)
+                       speed=speed, cdc=os.path.abspath(cdc) if cdc else None,
+                       foreign_cns=foreign_cns)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
