@@ -112,7 +112,7 @@ class Cdc:
 
 
 # -- the MN's process image objects (DS 302-4) -------------------------------------------------
-#: type -> (first PI_Input index, indices of that type); outputs at +0x480
+#: type -> (first PI_Input index, indices of that type); PI_Output at +0x480
 PI_INPUT: dict[DataType, tuple[int, int]] = {
     T.INTEGER8: (0xA000, 16), T.UNSIGNED8: (0xA040, 16), T.INTEGER16: (0xA0C0, 8),
     T.UNSIGNED16: (0xA100, 8), T.INTEGER32: (0xA1C0, 4), T.UNSIGNED32: (0xA200, 4),
@@ -174,10 +174,17 @@ def _u(dt: DataType, v: int) -> bytes:
 
 
 def cell_cdc(cns: Iterable[CnConfiguration], *, cycle_us: int, conf_date: int, conf_time: int,
-             mn_loss_threshold: int = 15, loss_of_frame_tolerance_ns: int = 100_000) -> bytes:
+             mn_loss_threshold: int = 15, loss_of_frame_tolerance_ns: int = 100_000,
+             mn_image: int | None = None,
+             identity_objects: tuple[int, ...] = (0x1F84, 0x1F85, 0x1F86, 0x1F87, 0x1F88)
+             ) -> bytes:
     """The network as a CDC: the MN's entries (as openCONFIGURATOR orders them) and each CN's
     concise DCF; ``conf_date``/``conf_time`` are written to each CN's 0x1020 and expected in
-    0x1F26/0x1F27, so a CN already configured is not configured again."""
+    0x1F26/0x1F27, so a CN already configured is not configured again. ``mn_image``: the MN's
+    process image holds that many octets each way (openPOWERLINK's demo MN: 4), so the MN maps
+    only the first octets of the CNs' PDOs, as UNSIGNED8; None: every object, typed.
+    ``identity_objects``: which of 0x1F84..0x1F88 the target MN has (openPOWERLINK's demo MN:
+    0x1F84 only; its loader stops at an entry its dictionary lacks)."""
     cns = list(cns)
     u8, u16, u32 = T.UNSIGNED8, T.UNSIGNED16, T.UNSIGNED32
     mn: list[CdcEntry] = []
@@ -190,16 +197,27 @@ def cell_cdc(cns: Iterable[CnConfiguration], *, cycle_us: int, conf_date: int, c
     for c in cns:
         mn.append((0x1C09, c.node_id, _u(u32, c.loss_threshold)))
         for k, v in enumerate(c.identity):
-            if v:
+            if v and 0x1F84 + k in identity_objects:
                 mn.append((0x1F84 + k, c.node_id, _u(u32, v)))
         mn += [(0x1F26, c.node_id, _u(u32, conf_date)), (0x1F27, c.node_id, _u(u32, conf_time)),
                (0x1F92, c.node_id, _u(u32, c.pres_timeout_ns))]
     pi = _PiAllocator()
     counts = []
+    left = {False: mn_image, True: mn_image}
+    for c in cns:
+        for index, size in ((0x1F8B, _size(c.rpdo_types)), (0x1F8D, _size(c.tpdo_types))):
+            if size > 36:  # NMT_MNPReqPayloadLimitList_AU16 / NMT_PResPayloadLimitList_AU16
+                mn.append((index, c.node_id, _u(u16, size)))
     for ch, c in enumerate(cns):
         mn += [(0x1400 + ch, 1, _u(u8, c.node_id)), (0x1800 + ch, 1, _u(u8, c.node_id))]
-        for mapping, types, output in ((0x1600 + ch, c.tpdo_types, False),
-                                       (0x1A00 + ch, c.rpdo_types, True)):
+        # DS 302-4 names the image from the application's side: what the MN receives (its
+        # RPDO, the CN's PRes) is PI_Output (0xA480..), what it sends PI_Input (0xA000..)
+        for mapping, types, output in ((0x1600 + ch, c.tpdo_types, True),
+                                       (0x1A00 + ch, c.rpdo_types, False)):
+            if mn_image is not None:  # the first octets, one UNSIGNED8 each
+                n = min(left[output] or 0, _size(types))
+                left[output] = (left[output] or 0) - n
+                types = (T.UNSIGNED8,) * n
             pos = 0
             for i, dt in enumerate(types, 1):
                 index, sub = pi.take(dt, output)

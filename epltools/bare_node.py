@@ -25,7 +25,8 @@ def cli() -> None:
 
 @cli.command("mn")
 @node_options
-@click.option("--cns", default="1,2,3", help="node IDs of the CNs")
+@click.option("--cns", default="1,2,3", help="node IDs of the CNs; N=any (no identity check) "
+              "or N=VENDOR:PRODUCT for a foreign device")
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
               help="override 0x1F92 for every CN")
 @click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
@@ -37,9 +38,19 @@ def cli() -> None:
 def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
            pres_timeout_us, loss_threshold, control, cdc) -> None:
     setup_process(log_level, rt, cpu)
-    nodes = tuple(int(n) for n in cns.split(",") if n)
+    from eplcell.commands.cdc import parse_cns
+
+    foreign = {n: i for n, i in parse_cns(cns).items()
+               if any(t.strip().startswith(f"{n}=") for t in cns.split(","))}
+    nodes = tuple(parse_cns(cns))
     od = node_profile("mn").object_dictionary()
     od.set(0x1006, 0, cycle_us)
+    for n, ident in foreign.items():  # N=any / N=VENDOR:PRODUCT: a foreign device, optional
+        vendor, product = ident if ident else (0, 0)
+        for index, v in ((0x1F84, 0), (0x1F85, vendor), (0x1F86, product), (0x1F87, 0),
+                         (0x1F88, 0)):
+            od.set(index, n, v)
+        od.set(0x1F81, n, 0x8000_0007)
     if cdc:
         from epl.cdc import CdcError, load_into_mn
 
@@ -68,8 +79,19 @@ def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_
 def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, node_id,
            members, loss_threshold) -> None:
     setup_process(log_level, rt, cpu)
+    layout = None
     try:
         profile = node_profile(node_id)
+        from eplcell.appliance_profiles import APPLIANCE_OF
+
+        app = APPLIANCE_OF.get(profile.name)
+        if app is not None and app != "mn_panel":
+            # the appliance's process data (objects and default mapping), no application:
+            # what a configuration tool (a CDC's DCF) finds on that node
+            import importlib
+
+            layout = importlib.import_module(f"appliances.{app}.process_data").LAYOUT
+            profile = layout.cn_profile(profile)
     except KeyError:  # a CN the cell does not know: the standard communication objects only
         from epl.profiles import IDENTITIES, NodeProfile, cn_communication
 
@@ -77,6 +99,8 @@ def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_
         profile = NodeProfile(f"cn{node_id}", node_id, ident,
                               tuple(cn_communication(node_id, ident)))
     od = profile.object_dictionary()
+    if layout is not None:
+        layout.configure_cn(od)
     od.set(0x1006, 0, cycle_us)
     if loss_threshold is not None:
         od.set(0x1C0B, 3, loss_threshold)

@@ -82,17 +82,35 @@ def parse_cns(text: str) -> dict[int, tuple[int, int] | None]:
               show_default=True, help="0x1C09 / 0x1C0B/3 (DS 301 default: 15)")
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000),
               default=CELL_PRES_TIMEOUT_NS // 1000, show_default=True, help="0x1F92")
+@click.option("--nodes", default="1,2,3", show_default=True,
+              help="which of the cell's CNs (camera 1, drive 2, io 3) it lists")
+@click.option("--target", type=click.Choice(["eplcell", "openpowerlink"]), default="eplcell",
+              show_default=True, help="the MN that loads it: openpowerlink = its demo MN "
+              "(process image of 4 octets each way, 0x1F84 the only identity list it has)")
+@click.option("--mn-image", type=click.IntRange(0, 1490), default=None,
+              help="the MN's process image holds this many octets each way: the MN maps only "
+                   "that much of the CNs' PDOs (default: all; --target openpowerlink: 4)")
 @click.option("--text", "as_text", is_flag=True, help="print it as openCONFIGURATOR's "
               "mnobd.txt shows a CDC, besides writing it")
 def command(output: str, cycle_us: int, cns: str, loss_threshold: int, pres_timeout_us: int,
-            as_text: bool) -> None:
+            nodes: str, target: str, mn_image: int | None, as_text: bool) -> None:
     """Write the cell's network as a CDC (mnobd.cdc) for an openPOWERLINK MN or `eplcell up
     --cdc`."""
     date, time_ = conf_stamp()
-    raw = cdcmod.cell_cdc(cell_cns(parse_cns(cns), loss_threshold=loss_threshold,
-                                   pres_timeout_ns=pres_timeout_us * 1000),
+    try:
+        keep = {int(n) for n in nodes.split(",") if n.strip()}
+    except ValueError:
+        raise click.BadParameter(f"{nodes!r}: node IDs like 1,2", param_hint="--nodes") from None
+    foreign = parse_cns(cns)
+    chosen = [c for c in cell_cns(foreign, loss_threshold=loss_threshold,
+                                  pres_timeout_ns=pres_timeout_us * 1000)
+              if c.node_id in keep or c.node_id in foreign]
+    raw = cdcmod.cell_cdc(chosen,
                           cycle_us=cycle_us, conf_date=date, conf_time=time_,
-                          mn_loss_threshold=loss_threshold)
+                          mn_loss_threshold=loss_threshold,
+                          mn_image=4 if mn_image is None and target == "openpowerlink" else mn_image,
+                          identity_objects=(0x1F84,) if target == "openpowerlink"
+                          else (0x1F84, 0x1F85, 0x1F86, 0x1F87, 0x1F88))
     with open(output, "wb") as f:
         f.write(raw)
     parsed = cdcmod.Cdc.parse(raw)
