@@ -105,6 +105,14 @@ def command(output: str, cycle_us: int, cns: str, loss_threshold: int, pres_time
     chosen = [c for c in cell_cns(foreign, loss_threshold=loss_threshold,
                                   pres_timeout_ns=pres_timeout_us * 1000)
               if c.node_id in keep or c.node_id in foreign]
+    if target == "openpowerlink":
+        # its MN polls each CN's StatusResponse back to back while it is in PRE_OPERATIONAL_1
+        # (nmtmnu: "request next StatusResponse immediately"), which starves its own SDO
+        # frames until its asynchronous transmit buffer overflows and it stops; with optional
+        # CNs it goes on to PRE_OPERATIONAL_2 after MNTimeoutPreOp1 and configures them there
+        import dataclasses
+
+        chosen = [dataclasses.replace(c, mandatory=False) for c in chosen]
     raw = cdcmod.cell_cdc(chosen,
                           cycle_us=cycle_us, conf_date=date, conf_time=time_,
                           mn_loss_threshold=loss_threshold,

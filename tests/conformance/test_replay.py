@@ -32,11 +32,14 @@ def _camera_cn(hub: MemoryHub) -> CnDevice:
 
 
 @pytest.mark.timeout(60)
-def test_replayed_openpowerlink_mn_brings_our_cn_to_operational() -> None:
-    """openPOWERLINK's demo MN (Demo_3CN CDC, 50 ms) as it booted its own CN 1: reset,
-    identification, error signalling (ER = 1, then 0), configuration, NMTResetConfiguration,
-    NMTEnableReadyToOperate, NMTStartNode, the cycle. Our CN answers each frame."""
-    mn_frames = ReplayedMn(powerlink_frames(VECTORS / "oplk_mn_oplk_cn.pcap"))
+@pytest.mark.parametrize("capture", ["oplk_mn_oplk_cn", "oplk_mn_our_cn"])
+def test_replayed_openpowerlink_mn_brings_our_cn_to_operational(capture: str) -> None:
+    """openPOWERLINK's demo MN as it booted a CN 1: reset, identification, error signalling
+    (ER = 1, then 0), configuration download, NMTResetConfiguration, NMTEnableReadyToOperate,
+    NMTStartNode, the cycle. ``oplk_mn_oplk_cn``: its own CN (Demo_3CN CDC, 50 ms);
+    ``oplk_mn_our_cn``: our CN, from `eplcell cdc --target openpowerlink` (10 ms), whose DCF
+    (PDO mapping, 0x1020) our CN takes again from the replayed SDO writes."""
+    mn_frames = ReplayedMn(powerlink_frames(VECTORS / f"{capture}.pcap"))
     with MemoryHub() as hub:
         mn = hub.attach(240)
         dev = _camera_cn(hub)
@@ -59,6 +62,13 @@ def test_replayed_openpowerlink_mn_brings_our_cn_to_operational() -> None:
     # every StatusResponse is one openPOWERLINK's MN takes, and EC followed its ER
     assert status and all(len(s.encode()) >= fr.STATUS_RESPONSE_MIN_LEN for s in status)
     assert status[-1].ec is False and any(s.ec for s in status)
+    if capture == "oplk_mn_our_cn":
+        from epl.cdc import Cdc
+
+        dcf = dict(((i, s), d) for i, s, d in Cdc.parse(
+            (VECTORS / f"{capture}.cdc").read_bytes()).cns[1])
+        assert dev.od.read_bytes(0x1020, 1) == dcf[(0x1020, 1)]
+        assert dev.od.read_bytes(0x1A00, 0) == dcf[(0x1A00, 0)]
 
 
 @pytest.mark.timeout(60)
