@@ -318,6 +318,8 @@ class BootUp:
                 return
             rec.reached = max(rec.reached, rank)
         if mn_state not in _ISOCHRONOUS_MN:
+            # no SoC yet: the CN cannot reach PRE_OPERATIONAL_2, its timeout has not begun
+            rec.since_ns = rec.sent_ns = now
             return
         if step == Step.WAIT_PREOP2:
             if view.state == S.PRE_OPERATIONAL_2:
