@@ -1,11 +1,14 @@
 """Each node's whole dictionary, application objects included, for the CLI tools.
 
-`epl.profiles` knows the communication objects; the appliances add theirs (0x2000+) in their
-own modules. `eplcell sdo` (to know a value's type) and `eplcell xdd` (to describe the device
-a configuration tool will meet) want the whole thing, built here from the same declarations
-the appliances run on.
+`epl.profiles` knows the communication objects; the appliances add theirs (0x2000+): a CN in
+its ``process_data.profile()`` (appliances.common.cn_dictionary, the one way a CN's dictionary
+is built), the panel in its mirror of the CNs and its own objects. `eplcell sdo` (to know a
+value's type) and `eplcell xdd` (to describe the device a configuration tool will meet) want
+the whole thing, built here from the same declarations the appliances run on.
 """
 from __future__ import annotations
+
+import importlib
 
 from epl.profiles import NodeProfile, node_profile
 
@@ -25,8 +28,5 @@ def appliance_profile(node: str | int) -> NodeProfile:
         cfg = PanelConfig()
         return base.extended(mirror_entries(load_peers()) + panel_entries(cfg.geometry))
     if app is not None:
-        import importlib
-
-        layout = importlib.import_module(f"appliances.{app}.process_data").LAYOUT
-        return layout.cn_profile(base)
+        return importlib.import_module(f"appliances.{app}.process_data").profile()
     return base

@@ -2,19 +2,19 @@
 
 A bare node is the stack's MN or CN with the standard communication objects and no
 application: what the segment tests, the transport and scale benchmarks and interoperability
-runs need. The appliances start their nodes with the same runtime (epl.runtime.process).
+runs need. The appliances start their nodes with the same runtime (epl.runtime.process) and
+the same options (appliances.common.node_cli).
 """
 from __future__ import annotations
 
 import click
 
-from appliances.common.node_cli import node_options, node_transport
+from appliances.common.node_cli import CnOptions, MnOptions, cn_options, mn_options
 from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig
 from epl.dll.mn import MnConfig
 from epl.profiles import node_profile
-from epl.runtime.process import (cn_specs_from_od, identity_from_od, run_cn, run_mn,
-                                 setup_process)
+from epl.runtime.process import cn_specs_from_od, identity_from_od, run_cn, run_mn
 
 
 @click.group()
@@ -23,39 +23,24 @@ def cli() -> None:
 
 
 @cli.command("mn")
-@node_options
-@click.option("--cns", default="1,2,3", help="node IDs of the CNs")
-@click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
-              help="override 0x1F92 for every CN")
-@click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
-              help="override 0x1C09 for every CN (DS 301 default: 15)")
-@click.option("--control", type=click.Path(dir_okay=False), default=None,
-              help="UNIX socket for `eplcell sdo` and friends")
-def mn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
-           pres_timeout_us, loss_threshold, control) -> None:
-    setup_process(log_level, rt, cpu)
-    nodes = tuple(int(n) for n in cns.split(",") if n)
+@mn_options
+def mn_cmd(**kwargs) -> None:
+    opts = MnOptions.take(kwargs)
+    opts.setup_process()
     od = node_profile("mn").object_dictionary()
-    od.set(0x1006, 0, cycle_us)
-    for n in nodes:
-        if pres_timeout_us is not None:
-            od.set(0x1F92, n, pres_timeout_us * 1000)
-        if loss_threshold is not None:
-            od.set(0x1C09, n, loss_threshold)
-    t = node_transport(kind, 240, iface, (240, *nodes), udp_base)
-    device = MnDevice(t, cn_specs_from_od(od, nodes), MnConfig(cycle_us=cycle_us), od)
-    run_mn(device, duration=duration, status_file=status_file, control=control)
+    opts.configure(od)
+    device = MnDevice(opts.mn_transport(), cn_specs_from_od(od, opts.cns),
+                      MnConfig(cycle_us=opts.cycle_us), od)
+    run_mn(device, duration=opts.duration, status_file=opts.status_file, control=opts.control)
 
 
 @cli.command("cn")
-@node_options
+@cn_options
 @click.option("--node-id", type=click.IntRange(1, 239), required=True)
-@click.option("--members", default="240,1,2,3")
-@click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
-              help="override 0x1C0B/3 (DS 301 default: 15)")
-def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, node_id,
-           members, loss_threshold) -> None:
-    setup_process(log_level, rt, cpu)
+def cn_cmd(**kwargs) -> None:
+    opts = CnOptions.take(kwargs)
+    opts.setup_process()
+    node_id = opts.node_id
     try:
         profile = node_profile(node_id)
     except KeyError:  # a CN the cell does not know: the standard communication objects only
@@ -65,13 +50,10 @@ def cn_cmd(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_
         profile = NodeProfile(f"cn{node_id}", node_id, ident,
                               tuple(cn_communication(node_id, ident)))
     od = profile.object_dictionary()
-    od.set(0x1006, 0, cycle_us)
-    if loss_threshold is not None:
-        od.set(0x1C0B, 3, loss_threshold)
-    t = node_transport(kind, node_id, iface, tuple(int(n) for n in members.split(",")),
-                            udp_base)
-    cfg = CnConfig(node_id, cycle_us=cycle_us, identity=identity_from_od(od))
-    run_cn(CnDevice(t, cfg, od), duration=duration, status_file=status_file)
+    opts.configure(od)
+    cfg = CnConfig(node_id, cycle_us=opts.cycle_us, identity=identity_from_od(od))
+    run_cn(CnDevice(opts.cn_transport(), cfg, od), duration=opts.duration,
+           status_file=opts.status_file)
 
 
 if __name__ == "__main__":

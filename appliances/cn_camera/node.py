@@ -10,8 +10,8 @@ When: the CN answers its PReq with a PRes it built beforehand, so work done betw
 our PReq would delay the PRes. :class:`CyclePhase` holds the work back in that window (bounded
 by half a cycle, in case the PReq never comes) and lets it run right after the PRes has left;
 outside the cyclic states (no PReq expected) the work runs whenever the node wakes. After a
-step that changed the TPDO objects, :class:`CameraNodeHooks` re-packs the PRes at once, so a
-position leaves with the very next PRes.
+step that changed the TPDO objects, the device re-packs the PRes at once (:class:`CameraNode`),
+so a position leaves with the very next PRes.
 
 Parameters: the OD entries of :mod:`appliances.cn_camera.params` call ``Ldsi.set_params`` /
 ``Tracker.set_params`` from their write hooks, i.e. inside the SDO transfer, in the node's
@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import logging
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -43,15 +44,20 @@ from appliances.cn_camera.process_data import (
 )
 from appliances.cn_camera.hotpixel import HotPixelMask
 from appliances.cn_camera.tracker import Tracker
-from appliances.common.bus import Message, StreamStats
+from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
 from epl.clock import mono_ns, now_ns
 from epl.constants import NMTState as S
 from epl.constants import SdoAbortCode as A
-from epl.device import CnAppHooks
+from epl.device import CnAppHooks, CnDevice
 from epl.od import ObjectDictionary
 from epl.sdo.errors import SdoAbortError
+
+if TYPE_CHECKING:
+    from appliances.common.cn_appliance import CnContext
+
+log = logging.getLogger("cn_camera")
 
 #: inbox bound: 1000 samples = 1 s of the plant's 1 ms ticks; beyond it the newest are dropped
 MAX_PENDING = 1000
@@ -302,28 +308,48 @@ class CyclePhase:
         return True
 
 
-class CameraNodeHooks:
-    """Attaches the app to its CN device: its step (held back by :class:`CyclePhase`), its
-    NMT listener and its inbox's eventfd, which wakes the node's loop.
+class CameraNode:
+    """The camera CN's application (appliances.common.cn_appliance.CnApplication): the
+    CameraApp on its device, its step held back by :class:`CyclePhase`, its NMT listener and
+    its inbox's eventfd, which wakes the node's loop.
 
     After a step that changed the TPDO objects the device re-packs the PRes at once: the CN
     sends the PRes it built beforehand, so without this a position would wait for one more PReq.
     """
 
-    def __init__(self, app: CameraApp) -> None:
+    def __init__(self, device: CnDevice, app: CameraApp) -> None:
         self.app = app
-        self.phase: CyclePhase | None = None
-
-    def attach(self, device) -> None:
         self.phase = CyclePhase(device.cn)
-        device.attach(CnAppHooks(step=self.step, on_transition=self.app.on_transition,
-                                 wake_fds=(self.app.wake_fd,)))
+        self._closing: tuple[Callable[[], None], ...] = ()
+
+    @classmethod
+    def on_bus(cls, ctx: "CnContext") -> "CameraNode":
+        """The camera in the cell: the plant's events subscribed on the appliance's session."""
+        app = CameraApp(ctx.od)
+        sub = BusSubscriber(ctx.session, Key.EVENTS, app.on_message)
+        app.bus_stats = sub.stats
+        log.info("cn_camera: LDSI %s", app.ldsi.params)
+        node = cls(ctx.device, app)
+        node._closing = (sub.close,)
+        return node
+
+    def app_hooks(self) -> CnAppHooks:
+        return CnAppHooks(step=self.step, on_transition=self.app.on_transition,
+                          wake_fds=(self.app.wake_fd,))
 
     def step(self) -> bool:
         if not self.phase.may_work():
             self.app.counters.held_back += 1
             return False
         return self.app.step()
+
+    def snapshot(self) -> dict:
+        return self.app.snapshot()
+
+    def close(self) -> None:
+        for fn in self._closing:
+            fn()
+        log.info("cn_camera: %s", {k: v for k, v in self.app.snapshot().items() if k != "ldsi"})
 
 
 def warm_up() -> None:

@@ -26,19 +26,17 @@ TPDO — in the camera's PRes, record 0x2001 Cam_Ball_REC (MN mirror 0x2101), pa
 X/Y keep the last position when BallValid_U8 drops. The parameters (0x2010..0x2022) and the
 status record (0x2030) are in :mod:`appliances.cn_camera.params`; they are not mapped.
 
-:func:`register` makes the profile registry (``epl.profiles.NODE_PROFILES["camera"]``, so
-``node_profile(1)``, eplcell sdo/xdd) know the camera's objects; the CN process calls it at start.
-It is explicit, not an import side effect: other areas' tests extend the bare camera profile
-with their own 0x2000 objects in the same interpreter.
+:func:`profile` and :func:`object_dictionary` build the camera's whole dictionary, the one way
+(appliances.common.cn_dictionary): for the CN itself, the panel's view of it and eplcell sdo/xdd.
 """
 from __future__ import annotations
 
-from epl.constants import NODE_CAMERA
-from epl.od import DataType as T
-from epl.pdo_layout import CnPdoLayout, PdoVar
-from epl.profiles import NODE_PROFILES, NodeProfile
-
 from appliances.cn_camera import params
+from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from epl.constants import NODE_CAMERA
+from epl.od import DataType as T, ObjectDictionary
+from epl.pdo_layout import CnPdoLayout, PdoVar
+from epl.profiles import NodeProfile
 
 #: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
 MN_BASE = 0x2100
@@ -65,24 +63,12 @@ LAYOUT = CnPdoLayout(
     tpdo=(STAMP, BALL_X, BALL_Y, EVENTS_IN, EVENTS_OUT, VALID),
     extra=tuple(params.entries()))
 
-#: the camera's communication profile as epl.profiles declares it, without application objects
-_BASE = NodeProfile(NODE_PROFILES["camera"].name, NODE_PROFILES["camera"].node_id,
-                    NODE_PROFILES["camera"].identity, NODE_PROFILES["camera"].communication)
-
 
 def profile() -> NodeProfile:
-    """The camera CN's full profile: communication objects + process data + parameters."""
-    return LAYOUT.cn_profile(_BASE)
+    """The camera CN's whole profile: communication objects + process data + parameters."""
+    return cn_profile(LAYOUT)
 
 
-def object_dictionary():
+def object_dictionary() -> ObjectDictionary:
     """A fresh camera dictionary with the default PDO mapping written (what the CN boots with)."""
-    od = profile().object_dictionary()
-    LAYOUT.configure_cn(od)
-    return od
-
-
-def register() -> NodeProfile:
-    """Make the profile registry know the camera's objects (idempotent); returns the profile."""
-    NODE_PROFILES["camera"] = p = profile()
-    return p
+    return cn_object_dictionary(LAYOUT)

@@ -31,27 +31,14 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from appliances.cn_drive import cia402
 from appliances.cn_drive.axis import MODE_BRAKE, MODE_OFF, MODE_POSITION, Axis, AxisParams
-from appliances.cn_drive.cia402 import CW, SW, ErrorCode, ModeOfOperation, State
-
-#: position/velocity/following-error units on the bus: 1 unit = 1 µrad (int32: ±2147 rad)
-UNITS_PER_RAD = 1_000_000
+from appliances.common import cia402
+from appliances.common.cia402 import CW, SW, ErrorCode, ModeOfOperation, State
 
 #: homing method 0x6098 implemented: current position becomes the home offset
 HOMING_METHOD_CURRENT_POSITION = 37
 
 N_AXES = 2
-
-
-def to_units(rad: float) -> int:
-    """Radians -> int32 bus units, saturating at the int32 range."""
-    u = round(rad * UNITS_PER_RAD)
-    return -0x8000_0000 if u < -0x8000_0000 else 0x7FFF_FFFF if u > 0x7FFF_FFFF else u
-
-
-def from_units(units: int) -> float:
-    return units / UNITS_PER_RAD
 
 
 def _parked_pose() -> tuple[float, float]:

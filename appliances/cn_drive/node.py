@@ -15,7 +15,7 @@ A stall of this process is not a lost command: frames queued meanwhile are still
 and the timer only runs while no frame is being received.
 
 STO: :class:`StoWire` is the hard-wired safe-torque-off input, the safety relay's wire
-(cn_io.node.STO_WIRE_KEY). It is sampled once per drive step; a wire that says open, or says
+(bus.Key.STO_WIRE, its schema in common/bus.py). It is sampled once per drive step; a wire that says open, or says
 nothing for StoWireTimeoutMs, is STO active (a de-energised wire is a stop).
 
 The arm angles go to the plant (cell/drive/angles) after every step while an axis moves, and
@@ -28,14 +28,17 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
 
 from appliances.cn_drive import process_data as pd
-from appliances.cn_drive.cia402 import State, decode_state
-from appliances.cn_drive.drive import (
-    UNITS_PER_RAD, AxisCommand, Drive, DriveConfig, DriveInputs, to_units,
-)
+from appliances.cn_drive.drive import AxisCommand, Drive, DriveConfig, DriveInputs
+from appliances.cn_drive.process_data import UNITS_PER_RAD, to_units
+from appliances.common import bus
 from epl.clock import mono_ns, now_ns
-from epl.device import CnAppHooks
+from epl.device import CnAppHooks, CnDevice
+
+if TYPE_CHECKING:
+    from appliances.common.cn_appliance import CnContext
 
 log = logging.getLogger("cn_drive")
 
@@ -44,6 +47,7 @@ MIN_DT_S, MAX_DT_S = 1e-6, 0.1
 TIMER_SLACK = 1.5
 #: at most this many timer steps at once (a long silence: the rest goes into their dt)
 MAX_TIMER_STEPS = 16
+_STO_WIRE = bus.SCHEMAS[bus.Key.STO_WIRE]
 
 
 class StoWire:
@@ -62,16 +66,13 @@ class StoWire:
         self.samples += 1
 
     def on_sample(self, sample: object) -> None:
-        """zenoh subscriber callback for cn_io.node.STO_WIRE_KEY."""
-        from appliances.common.bus import PayloadError, decode
-        from appliances.cn_io.node import STO_WIRE_SCHEMA
-
+        """zenoh subscriber callback for bus.Key.STO_WIRE."""
         try:
-            msg = decode(STO_WIRE_SCHEMA, sample.payload.to_bytes())  # type: ignore[attr-defined]
+            msg = bus.decode(_STO_WIRE, sample.payload.to_bytes())  # type: ignore[attr-defined]
             rec = msg["relay"]
             if not len(rec):
-                raise PayloadError("empty")
-        except PayloadError:
+                raise bus.PayloadError("empty")
+        except bus.PayloadError:
             self.malformed += 1
             return
         self.feed(bool(rec["closed"][-1]), msg.t_data_ns)
@@ -103,21 +104,27 @@ class DriveNodeStats:
 
 
 class DriveNode:
-    """Drive model + OD process image + STO wire + angles to the plant."""
+    """Drive model + OD process image + STO wire + angles to the plant: the drive CN's
+    application (appliances.common.cn_appliance.CnApplication) on its device.
 
-    def __init__(self, cn: object, binding: object, od: object, *, wire: StoWire | None = None,
+    ``wire`` and ``publish_angles`` are the zenoh ends (:meth:`on_bus`; in memory tests a
+    StoWire fed by hand and a list)."""
+
+    def __init__(self, device: CnDevice, *, wire: StoWire | None = None,
                  publish_angles: Callable[[int, float, float, int], None] | None = None,
                  config: DriveConfig | None = None) -> None:
         P = "Drive_Parameters_REC."
-        self.cn = cn
+        od = device.od
+        self.cn = device.cn
+        self._closing: tuple[Callable[[], None], ...] = ()
         self.drive = Drive(replace(config or DriveConfig(), command_timeout_cycles=int(
-            od.get(P + "CommandTimeoutCycles_U16"))))  # type: ignore[attr-defined]
+            od.get(P + "CommandTimeoutCycles_U16"))))
         self.wire = wire or StoWire()
-        self.wire.timeout_ns = int(od.get(P + "StoWireTimeoutMs_U16")) * 1_000_000  # type: ignore
-        self.angles_idle_ns = int(od.get(P + "AnglesIdlePeriodMs_U16")) * 1_000_000  # type: ignore
+        self.wire.timeout_ns = int(od.get(P + "StoWireTimeoutMs_U16")) * 1_000_000
+        self.angles_idle_ns = int(od.get(P + "AnglesIdlePeriodMs_U16")) * 1_000_000
         self._publish = publish_angles  # fn(t_ns, motor1_rad, motor2_rad, stamp_ns)
         self.stats = DriveNodeStats()
-        self.v = od.values  # type: ignore[attr-defined]  # process image (cyclic path)
+        self.v = od.values  # process image (cyclic path)
         k = pd.keys()
         self._k_cmd = tuple((k[f"ControlWord{n}_U16"], k[f"ModesOfOperation{n}_I8"],
                              k[f"TargetPosition{n}_I32"]) for n in (1, 2))
@@ -139,13 +146,31 @@ class DriveNode:
         self._enabled = False
         self._resting = True
         self._sto_prev = False
-        od.on_write(pd.PARAMS, 1, lambda i, s, val: setattr(  # type: ignore[attr-defined]
+        od.on_write(pd.PARAMS, 1, lambda i, s, val: setattr(
             self.drive, "config", replace(self.drive.config, command_timeout_cycles=int(val))))
-        od.on_write(pd.PARAMS, 2, lambda i, s, val: setattr(  # type: ignore[attr-defined]
+        od.on_write(pd.PARAMS, 2, lambda i, s, val: setattr(
             self.wire, "timeout_ns", int(val) * 1_000_000))
-        od.on_write(pd.PARAMS, 3, lambda i, s, val: setattr(  # type: ignore[attr-defined]
+        od.on_write(pd.PARAMS, 3, lambda i, s, val: setattr(
             self, "angles_idle_ns", int(val) * 1_000_000))
         self._step(False, None, 1e-3)  # power-up: NOT_READY_TO_SWITCH_ON -> SWITCH_ON_DISABLED
+
+    @classmethod
+    def on_bus(cls, ctx: "CnContext") -> "DriveNode":
+        """The drive in the cell: the STO wire from the safety relay and the arm angles to the
+        plant, on the appliance's zenoh session."""
+        angles = bus.RecordPublisher(ctx.session, bus.Key.ANGLES, "<qdd")
+        wire = StoWire()
+        sub = ctx.session.declare_subscriber(bus.Key.STO_WIRE,  # type: ignore[attr-defined]
+                                             wire.on_sample)
+        node = cls(ctx.device, wire=wire,
+                   publish_angles=lambda t, m1, m2, stamp: angles.put(t, m1, m2,
+                                                                      t_data_ns=stamp))
+        node._closing = (sub.undeclare, angles.close)
+        return node
+
+    def close(self) -> None:
+        for fn in self._closing:
+            fn()
 
     # -- the cycle --------------------------------------------------------------------------
     def on_rpdo(self) -> None:
@@ -254,8 +279,3 @@ class DriveNode:
                 "sto_wire": {"samples": self.wire.samples, "malformed": self.wire.malformed},
                 "events": [(e.cycle, e.axis, e.old.name, e.new.name, e.transition, e.cause)
                            for e in list(d.events)[-12:]]}
-
-
-def axis_state(statusword: int) -> State:
-    """The CiA 402 state a statusword shows (for MN-side code and tests)."""
-    return decode_state(statusword)

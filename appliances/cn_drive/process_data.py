@@ -37,8 +37,10 @@ go to the plant while nothing moves; while moving: every drive cycle).
 """
 from __future__ import annotations
 
-from epl.od import Access, DataType as T, Var, record
+from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
+from epl.profiles import NodeProfile
 
 NODE_ID = 2
 #: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
@@ -56,6 +58,19 @@ FLAG_STO_WIRE_STALE = 1 << 1
 FLAG_COMMAND_TIMEOUT = 1 << 2
 
 I32_MIN, I32_MAX = -0x8000_0000, 0x7FFF_FFFF
+#: position/velocity/following-error units on the bus: 1 unit = 1 µrad (int32: ±2147 rad)
+UNITS_PER_RAD = 1_000_000
+
+
+def to_units(rad: float) -> int:
+    """Radians -> int32 bus units, saturating at the int32 range."""
+    u = round(rad * UNITS_PER_RAD)
+    return I32_MIN if u < I32_MIN else I32_MAX if u > I32_MAX else u
+
+
+def from_units(units: int) -> float:
+    """Int32 bus units -> radians."""
+    return units / UNITS_PER_RAD
 
 
 def _axis_cmd(i: int) -> tuple[PdoVar, ...]:
@@ -98,6 +113,16 @@ LAYOUT = CnPdoLayout(
           PdoVar(STATUS_DRIVE, 2, "DriveFlags_U8", T.UNSIGNED8, doc="STO / stale wire / timeout")),
     extra=(PARAMETERS,),
 )
+
+
+def profile() -> NodeProfile:
+    """The drive's whole profile (appliances.common.cn_dictionary)."""
+    return cn_profile(LAYOUT)
+
+
+def object_dictionary() -> ObjectDictionary:
+    """A fresh drive dictionary with the default PDO mapping written (what the CN boots with)."""
+    return cn_object_dictionary(LAYOUT)
 
 
 def var_named(name: str) -> PdoVar:

@@ -16,80 +16,34 @@ Three parts with three clocks, as in the cabinet:
   panel (a late or lost PReq, a panel busy with the HMI) and a path survives an MN stall; it is
   also how the real cell is built (the PLC owns its outputs; the HMI writes set-points).
 
-The STO wire is a zenoh key (:data:`STO_WIRE_KEY`): the relay state on change and every
-10 ms; the drive reads a wire that stays silent (cn_io dead, zenoh cut) as STO active, which is
+The STO wire is a zenoh key (``bus.Key.STO_WIRE``, its schema in common/bus.py): the relay
+state on change and every 10 ms; the drive reads a wire that stays silent (cn_io dead, zenoh cut) as STO active, which is
 what a de-energised wire does.
 """
 from __future__ import annotations
 
 import logging
-import os
-import struct
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
-
-import numpy as np
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 from appliances.common import bus
-from appliances.common.bus import ArraySpec, Schema
 from appliances.cn_io import process_data as pd
 from appliances.cn_io.io_image import LIGHT_BIT, RESET_BIT, pack_inputs, pack_outputs
 from appliances.cn_io.paths import ValveSequencer
-from appliances.cn_io.safety import RelayState, SafetyRelay, gate_outputs
+from appliances.cn_io.process_data import RelayState
+from appliances.cn_io.safety import SafetyRelay, gate_outputs
 from epl.clock import mono_ns, now_ns
-from epl.device import CnAppHooks
+from epl.device import CnAppHooks, CnDevice
+
+if TYPE_CHECKING:
+    from appliances.common.cn_appliance import CnContext
 
 log = logging.getLogger("cn_io")
 
-#: the hard-wired STO signal from the safety relay to the drive, modelled as a zenoh key
-STO_WIRE_KEY = "cell/safety/relay"
-#: one sample of the wire: closed = 1 means STO supply live (torque allowed)
-STO_WIRE_DTYPE = np.dtype([("t_ns", "<i8"), ("closed", "u1"), ("state", "u1"), ("inputs", "u1")])
-STO_WIRE_SCHEMA = Schema(STO_WIRE_KEY, 9, (ArraySpec("relay", STO_WIRE_DTYPE),))
-#: heartbeat of the wire and of the safety chain's staleness check
+#: heartbeat of the STO wire (bus.Key.STO_WIRE) and of the safety chain's staleness check
 STO_WIRE_PERIOD_S = 0.010
-
-
-class RecordPublisher:
-    """Publishes one-record messages of a bus schema from a precompiled struct plan.
-
-    Encodes exactly what bus.encode would for a 1-record array (a test checks it with
-    bus.decode) in ~1 µs instead of ~12, so the node's cycle can afford it. Thread-safe.
-    """
-
-    def __init__(self, session: object, schema: Schema, record_format: str, *,
-                 express: bool = False) -> None:
-        import zenoh
-
-        dtype = schema.arrays[0].dtype
-        if len(schema.arrays) != 1 or schema.arrays[0].ndim != 1:
-            raise ValueError(f"{schema.key}: RecordPublisher needs a schema of one 1-D array")
-        self._st = struct.Struct("<4sBBHIQqqII" + record_format.lstrip("<"))
-        if self._st.size != bus.HEADER_SIZE + 4 + dtype.itemsize:
-            raise ValueError(f"{schema.key}: format {record_format!r} is not {dtype}")
-        self.schema = schema
-        self.seq = 0
-        self.epoch = int.from_bytes(os.urandom(4), "little")
-        self._lock = threading.Lock()
-        self._pub = session.declare_publisher(  # type: ignore[attr-defined]
-            schema.key, congestion_control=zenoh.CongestionControl.DROP, express=express)
-
-    def encode(self, *fields: object, t_data_ns: int | None = None,
-               t_sent_ns: int | None = None) -> bytes:
-        sent = now_ns() if t_sent_ns is None else t_sent_ns
-        with self._lock:
-            seq = self.seq
-            self.seq += 1
-        return self._st.pack(bus.PAYLOAD_MAGIC, bus.PAYLOAD_VERSION, self.schema.schema_id, 0,
-                             self.epoch, seq, sent if t_data_ns is None else t_data_ns, sent,
-                             1, 1, *fields)
-
-    def put(self, *fields: object, t_data_ns: int | None = None) -> None:
-        self._pub.put(self.encode(*fields, t_data_ns=t_data_ns))
-
-    def close(self) -> None:
-        self._pub.undeclare()
 
 
 @dataclass
@@ -367,16 +321,19 @@ class IoProgram:
 
 
 class IoNode:
-    """Everything of the I/O CN, wired: chain -> outputs, program on the CN's binding.
+    """Everything of the I/O CN, wired: chain -> outputs, program on the CN's device; the
+    I/O CN's application (appliances.common.cn_appliance.CnApplication).
 
-    `wire` and `publish_outputs` are the zenoh ends (None in memory tests); the parameters
-    0x2010 follow SDO writes.
+    `wire` and `publish_outputs` are the zenoh ends (:meth:`on_bus`; None or a list in memory
+    tests); the parameters 0x2010 follow SDO writes.
     """
 
-    def __init__(self, cn: object, binding: object, od: object, *,
+    def __init__(self, device: CnDevice, *,
                  wire: Callable[[int, bool, int, int], None] | None = None,
                  publish_outputs: Callable[[int, int, bool], None] | None = None) -> None:
-        get = lambda name: od.get(f"IO_Parameters_REC.{name}")  # type: ignore[attr-defined]  # noqa: E731
+        od = device.od
+        self._closing: tuple[Callable[[], None], ...] = ()
+        get = lambda name: od.get(f"IO_Parameters_REC.{name}")  # noqa: E731
         self.outputs = OutputStage(publish_outputs, get("OutputsRefreshMs_U16") / 1e3)
         self.chain = SafetyChain(wire, self.outputs.set_supply, get("ButtonsTimeoutMs_U16") / 1e3)
         self.program = IoProgram(od, self.chain, self.outputs, get("CommTimeoutMs_U16") / 1e3)
@@ -384,7 +341,27 @@ class IoNode:
                  2: lambda v: setattr(self.chain, "buttons_timeout_ns", int(v) * 1_000_000),
                  3: lambda v: setattr(self.outputs, "refresh_ns", int(v) * 1_000_000)}
         for sub, fn in hooks.items():
-            od.on_write(pd.PARAMS, sub, lambda i, s, v, fn=fn: fn(v))  # type: ignore[attr-defined]
+            od.on_write(pd.PARAMS, sub, lambda i, s, v, fn=fn: fn(v))
+
+    @classmethod
+    def on_bus(cls, ctx: "CnContext") -> "IoNode":
+        """The I/O node in the cell: the STO wire to the drive and the outputs to the plant
+        published, the plant's buttons subscribed, the safety chain's heartbeat started."""
+        wire = bus.RecordPublisher(ctx.session, bus.Key.STO_WIRE, "<qBBB", express=True)
+        outs = bus.RecordPublisher(ctx.session, bus.Key.OUTPUTS, "<qBB", express=True)
+        node = cls(ctx.device,
+                   wire=lambda t, closed, state, inputs: wire.put(t, closed, state, inputs,
+                                                                t_data_ns=t),
+                   publish_outputs=lambda t, valves, light: outs.put(t, valves, light,
+                                                                    t_data_ns=t))
+        sub = bus.BusSubscriber(ctx.session, bus.Key.BUTTONS, node.chain.on_buttons_message)
+        node.chain.start()
+        node._closing = (node.chain.stop, sub.close, wire.close, outs.close)
+        return node
+
+    def close(self) -> None:
+        for fn in self._closing:
+            fn()
 
     def idle(self, cn: object = None) -> None:
         self.program.idle()
@@ -399,8 +376,6 @@ class IoNode:
         return False  # the TPDO is packed after each PReq anyway
 
     def snapshot(self) -> dict:
-        from dataclasses import asdict
-
         r = self.chain.relay
         return {"program": asdict(self.program.stats), "safety": asdict(self.chain.stats),
                 "relay": {"state": self.chain.state.name, "closed": self.chain.closed,

@@ -21,7 +21,7 @@ PRes (I/O -> MN, TPDO), 17 octets::
     0x2003/2 OutputsActual2_U8    bit 0 = light as powered
     0x2003/3 PathActive_U8        the path the sequencer runs now (0 while off / comm lost)
     0x2003/4 PathSpeedActive_U8   its speed
-    0x2003/5 RelayState_U8        safety.RelayState: 0 STOPPED, 1 AWAIT_RESET, 2 RUN
+    0x2003/5 RelayState_U8        RelayState: 0 STOPPED, 1 AWAIT_RESET, 2 RUN
     0x2003/6 SafetyTrips_U16      relay trips since power-up
     0x2003/7 IoFlags_U8           bit 0 comm timeout (outputs in their safe state), bit 1
                                   buttons stale (E-stop wiring read as open), bit 2 a PReq
@@ -34,8 +34,12 @@ sent to the plant on every change and at least this often).
 """
 from __future__ import annotations
 
-from epl.od import Access, DataType as T, Var, record
+from enum import IntEnum
+
+from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
+from epl.profiles import NodeProfile
 
 NODE_ID = 3
 #: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
@@ -47,6 +51,16 @@ OUTPUTS, PROGRAM, INPUTS, STATE, PARAMS = 0x2000, 0x2001, 0x2002, 0x2003, 0x2010
 PATH_NAMES: dict[int, str] = {1: "loop", 2: "line_x", 3: "line_y"}
 #: PathSpeed_U8 values -> paths.Speed values
 SPEED_NAMES: dict[int, str] = {0: "low", 1: "medium", 2: "high"}
+
+
+
+class RelayState(IntEnum):
+    """RelayState_U8: the safety relay's state (safety.py), as the panel reads it."""
+
+    STOPPED = 0  # an E-stop is pressed: enabling contacts open
+    AWAIT_RESET = 1  # both E-stops released, contacts still open until a reset edge
+    RUN = 2  # contacts closed: STO supply and valve supply live
+
 
 HMI_RESET_BIT = 1 << 0
 FLAG_COMM_TIMEOUT = 1 << 0
@@ -80,6 +94,16 @@ LAYOUT = CnPdoLayout(
           PdoVar(STATE, 7, "IoFlags_U8", T.UNSIGNED8)),
     extra=(PARAMETERS,),
 )
+
+
+def profile() -> NodeProfile:
+    """The I/O node's whole profile (appliances.common.cn_dictionary)."""
+    return cn_profile(LAYOUT)
+
+
+def object_dictionary() -> ObjectDictionary:
+    """A fresh I/O node dictionary with the default PDO mapping written (what the CN boots with)."""
+    return cn_object_dictionary(LAYOUT)
 
 
 def var_named(name: str) -> PdoVar:

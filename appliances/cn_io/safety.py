@@ -15,20 +15,14 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 from appliances.cn_io.io_image import (
     ESTOP_CABINET_OK_BIT, ESTOP_ROBOT_OK_BIT, RELAY_CLOSED_BIT, RESET_BIT, VALVE_MASK,
 )
+from appliances.cn_io.process_data import RelayState
 
 _BOTH_OK = ESTOP_CABINET_OK_BIT | ESTOP_ROBOT_OK_BIT
-
-
-class RelayState(IntEnum):
-    STOPPED = 0  # an E-stop is pressed: enabling contacts open
-    AWAIT_RESET = 1  # both E-stops released, contacts still open until a reset edge
-    RUN = 2  # contacts closed: STO supply and valve supply live
 
 
 class SafetyOutputs(NamedTuple):

@@ -64,6 +64,7 @@ class Key:
     BUTTON_CMD = "cell/user/buttons"  # a user pressing / releasing a button (eplcell button)
     ANGLES = "cell/drive/angles"  # motor angles published by cn_drive
     OUTPUTS = "cell/io/outputs"  # valve and light outputs published by cn_io
+    STO_WIRE = "cell/safety/relay"  # cn_io's safety relay -> cn_drive's STO input (a wire)
 
 
 # --- record layouts ------------------------------------------------------------------------------
@@ -94,6 +95,11 @@ ANGLES_DTYPE = np.dtype([("t_ns", "<i8"), ("motor1_rad", "<f8"), ("motor2_rad", 
 
 #: digital outputs of the I/O node that the plant obeys
 OUTPUTS_DTYPE = np.dtype([("t_ns", "<i8"), ("valves", "u1"), ("light", "u1")])
+
+#: the hard-wired STO signal from the I/O node's safety relay to the drive, one sample: closed = 1
+#: means STO supply live (torque allowed); state is RelayState_U8 (cn_io/process_data.py), inputs
+#: the relay's input byte. Sent on change and every few ms: a silent wire reads as STO active.
+STO_WIRE_DTYPE = np.dtype([("t_ns", "<i8"), ("closed", "u1"), ("state", "u1"), ("inputs", "u1")])
 
 
 class Button(IntEnum):
@@ -136,6 +142,7 @@ SCHEMAS: dict[str, Schema] = {s.key: s for s in (
     Schema(Key.OUTPUTS, 6, (ArraySpec("outputs", OUTPUTS_DTYPE),)),
     Schema(Key.BUTTONS, 7, (ArraySpec("buttons", BUTTONS_DTYPE),)),
     Schema(Key.BUTTON_CMD, 8, (ArraySpec("cmd", BUTTON_CMD_DTYPE),)),
+    Schema(Key.STO_WIRE, 9, (ArraySpec("relay", STO_WIRE_DTYPE),)),
 )}
 
 
@@ -155,6 +162,14 @@ class Message:
         return self.arrays[name]
 
 
+def _header(schema: Schema, epoch: int, seq: int, t_data_ns: int | None, t_sent_ns: int | None,
+            count: int) -> tuple:
+    """The header's fields in order (t_sent_ns None: now; t_data_ns None: t_sent_ns)."""
+    sent = now_ns() if t_sent_ns is None else t_sent_ns
+    return (PAYLOAD_MAGIC, PAYLOAD_VERSION, schema.schema_id, 0, epoch & 0xFFFFFFFF, seq,
+            sent if t_data_ns is None else t_data_ns, sent, count)
+
+
 def encode(schema: Schema, arrays: Mapping[str, np.ndarray] | Sequence[np.ndarray], *, seq: int,
            epoch: int = 0, t_data_ns: int | None = None, t_sent_ns: int | None = None) -> bytes:
     """Pack arrays (by name or in schema order) behind a header; dtypes are cast to the schema's."""
@@ -169,10 +184,8 @@ def encode(schema: Schema, arrays: Mapping[str, np.ndarray] | Sequence[np.ndarra
             raise ValueError(f"{schema.key}.{spec.name}: ndim {a.ndim}, schema says {spec.ndim}")
         dims.extend(a.shape)
         parts.append(a)
-    sent = now_ns() if t_sent_ns is None else t_sent_ns
-    head = _HEADER.pack(PAYLOAD_MAGIC, PAYLOAD_VERSION, schema.schema_id, 0, epoch & 0xFFFFFFFF,
-                        seq, sent if t_data_ns is None else t_data_ns, sent,
-                        parts[0].shape[0] if parts[0].ndim else 1)
+    head = _HEADER.pack(*_header(schema, epoch, seq, t_data_ns, t_sent_ns,
+                                 parts[0].shape[0] if parts[0].ndim else 1))
     return b"".join([head, struct.pack(f"<{len(dims)}I", *dims), *(memoryview(p).cast("B") for p in parts)])
 
 
@@ -280,6 +293,37 @@ class BusPublisher:
 
     def close(self) -> None:
         self._pub.undeclare()
+
+
+class RecordPublisher(BusPublisher):
+    """Publishes one-record messages of a key whose schema is one 1-D array, from a precompiled
+    struct plan: the bytes of :func:`encode` for that one record (a test checks it) in ~1 µs
+    instead of ~12, so a node's cycle can afford it. Thread-safe.
+
+    ``record_format``: the record's fields as a struct format (``"<qdd"`` for ANGLES_DTYPE).
+    """
+
+    def __init__(self, session: object, key: str, record_format: str, *,
+                 express: bool = False) -> None:
+        schema = SCHEMAS[key]
+        if len(schema.arrays) != 1 or schema.arrays[0].ndim != 1:
+            raise ValueError(f"{key}: RecordPublisher needs a schema of one 1-D array")
+        self._st = struct.Struct(_HEADER.format + "I" + record_format.lstrip("<"))
+        if self._st.size != HEADER_SIZE + 4 + schema.arrays[0].dtype.itemsize:
+            raise ValueError(f"{key}: format {record_format!r} is not {schema.arrays[0].dtype}")
+        self._lock = threading.Lock()
+        super().__init__(session, key, express=express)
+
+    def encode(self, *fields: object, t_data_ns: int | None = None,
+               t_sent_ns: int | None = None) -> bytes:
+        with self._lock:
+            seq = self.seq
+            self.seq += 1
+        return self._st.pack(*_header(self.schema, self.epoch, seq, t_data_ns, t_sent_ns, 1), 1,
+                             *fields)
+
+    def put(self, *fields: object, t_data_ns: int | None = None) -> None:  # type: ignore[override]
+        self._pub.put(self.encode(*fields, t_data_ns=t_data_ns))
 
 
 @dataclass

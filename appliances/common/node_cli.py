@@ -1,13 +1,54 @@
-"""The command-line options every node process shares (the appliances and the bare nodes):
-transport, interface, cycle, duration, status file, real-time set-up, logging."""
+"""The command-line options the cell's processes share, declared once: every node's (transport,
+interface, cycle, duration, status file, real-time set-up, logging), the MN's (its CNs, their
+PRes timeout and loss threshold, the control socket), a CN's (the segment, its loss threshold)
+and the zenoh endpoints. The appliances and the bare nodes (epltools/bare_node.py) take them
+from here, so the same option means the same thing on every node (docs/DESIGN.md, "Node
+runtime").
+
+Each group comes with a frozen dataclass that a command builds from its keyword arguments
+(:meth:`NodeOptions.take`), so the code behind the command line gets typed options.
+"""
 from __future__ import annotations
 
-from typing import Callable
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable, TypeVar
 
 import click
 
-from epl.runtime.process import open_node_transport
+from appliances.common import bus
+from epl.od import ObjectDictionary
 from epl.transport.base import Transport
+
+O = TypeVar("O", bound="NodeOptions")
+
+
+def endpoints(ctx: click.Context, param: click.Parameter, value: tuple[str, ...]) -> list[str]:
+    """click callback: zenoh endpoints like tcp/127.0.0.1:7447."""
+    for ep in value:
+        if "/" not in ep or ":" not in ep:
+            raise click.BadParameter(f"{ep!r} is not a zenoh endpoint like tcp/127.0.0.1:7447")
+    return list(value)
+
+
+def _node_ids(what: str, *, cns_only: bool) -> Callable[[click.Context, click.Parameter, str],
+                                                          tuple[int, ...]]:
+    def parse(ctx: click.Context, param: click.Parameter, text: str) -> tuple[int, ...]:
+        try:
+            nodes = tuple(int(n) for n in text.split(",") if n.strip())
+        except ValueError:
+            raise click.BadParameter(f"{text!r}: give node IDs like {what}") from None
+        if cns_only and (not nodes or any(not 1 <= n <= 239 for n in nodes)
+                         or len(set(nodes)) != len(nodes)):
+            raise click.BadParameter(f"{text!r}: distinct CN node IDs 1..239")
+        return nodes
+    return parse
+
+
+def _decorate(fn: Callable, options: list[Callable]) -> Callable:
+    for opt in reversed(options):
+        fn = opt(fn)
+    return fn
 
 
 _NODE_OPTIONS = [
@@ -26,16 +67,152 @@ _NODE_OPTIONS = [
 
 def node_options(fn: Callable) -> Callable:
     """Decorate a click command with the shared node options (in this order)."""
-    for opt in reversed(_NODE_OPTIONS):
-        fn = opt(fn)
-    return fn
+    return _decorate(fn, _NODE_OPTIONS)
 
 
+@dataclass(frozen=True)
+class NodeOptions:
+    """Every node's options (:func:`node_options`)."""
 
-def node_transport(kind: str, node_id: int, iface: str | None, members: tuple[int, ...],
-                   udp_base: str = "127.0.1.0", cross_traffic: bool = False) -> Transport:
-    """:func:`epl.runtime.process.open_node_transport`, with a bad option as a usage error."""
-    try:
-        return open_node_transport(kind, node_id, iface, members, udp_base, cross_traffic)
-    except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
+    kind: str
+    iface: str | None
+    udp_base: str
+    cycle_us: int
+    duration: float | None
+    status_file: str | None
+    rt: bool
+    cpu: int | None
+    log_level: str
+
+    @classmethod
+    def take(cls: type[O], kwargs: dict[str, Any], **given: Any) -> O:
+        """The options out of a command's keyword arguments (removed from ``kwargs``, so what
+        is left is the command's own); ``given`` fills fields the command line lacks."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        return cls(**{n: given[n] if n in given else kwargs.pop(n) for n in names})
+
+    def setup_process(self) -> None:
+        """The set-up every node process shares (epl.runtime.process.setup_process)."""
+        from epl.runtime.process import setup_process  # the plant and the PC need only endpoints
+
+        setup_process(self.log_level, self.rt, self.cpu)
+
+    def transport(self, node_id: int, members: tuple[int, ...],
+                  cross_traffic: bool = False) -> Transport:
+        """The node's POWERLINK port (epl.runtime.process.open_node_transport); a bad option
+        is a usage error."""
+        from epl.runtime.process import open_node_transport
+
+        try:
+            return open_node_transport(self.kind, node_id, self.iface, members, self.udp_base,
+                                       cross_traffic)
+        except ValueError as exc:
+            raise click.UsageError(str(exc)) from None
+
+
+_MN_OPTIONS = [
+    node_options,
+    click.option("--cns", default="1,2,3", show_default=True,
+                 callback=_node_ids("1,2,3", cns_only=True), help="node IDs of the CNs"),
+    click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
+                 help="override 0x1F92 for every CN"),
+    click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
+                 help="override 0x1C09 for every CN (DS 301 default: 15)"),
+    click.option("--control", type=click.Path(dir_okay=False), default=None,
+                 help="UNIX socket for `eplcell sdo` and friends"),
+]
+
+
+def mn_options(fn: Callable) -> Callable:
+    """The node options + the MN's: --cns, --pres-timeout-us, --loss-threshold, --control."""
+    return _decorate(fn, _MN_OPTIONS)
+
+
+@dataclass(frozen=True)
+class MnOptions(NodeOptions):
+    """The MN's options (:func:`mn_options`)."""
+
+    cns: tuple[int, ...]
+    pres_timeout_us: int | None
+    loss_threshold: int | None
+    control: str | None
+
+    def configure(self, od: ObjectDictionary) -> None:
+        """Write the options into the MN's dictionary: the cycle, and per CN the PRes timeout
+        (0x1F92) and the loss threshold (0x1C09) where given."""
+        od.set(0x1006, 0, self.cycle_us)
+        for n in self.cns:
+            if self.pres_timeout_us is not None:
+                od.set(0x1F92, n, self.pres_timeout_us * 1000)
+            if self.loss_threshold is not None:
+                od.set(0x1C09, n, self.loss_threshold)
+
+    def mn_transport(self) -> Transport:
+        return self.transport(240, (240, *self.cns))
+
+
+_CN_OPTIONS = [
+    node_options,
+    click.option("--members", default="240,1,2,3", show_default=True,
+                 callback=_node_ids("240,1,2,3", cns_only=False),
+                 help="--transport udp: the segment's node IDs"),
+    click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
+                 help="override 0x1C0B/3 (DS 301 default: 15)"),
+]
+
+
+def cn_options(fn: Callable) -> Callable:
+    """The node options + a CN's: --members, --loss-threshold."""
+    return _decorate(fn, _CN_OPTIONS)
+
+
+@dataclass(frozen=True)
+class CnOptions(NodeOptions):
+    """A CN's options (:func:`cn_options`; ``node_id`` from --node-id or the declaration)."""
+
+    node_id: int
+    members: tuple[int, ...]
+    loss_threshold: int | None
+
+    def configure(self, od: ObjectDictionary) -> None:
+        """Write the options into the CN's dictionary: the cycle and the loss threshold."""
+        od.set(0x1006, 0, self.cycle_us)
+        if self.loss_threshold is not None:
+            od.set(0x1C0B, 3, self.loss_threshold)
+
+    def cn_transport(self) -> Transport:
+        return self.transport(self.node_id, self.members)
+
+
+_ZENOH_OPTIONS = [
+    click.option("--zenoh-connect", multiple=True, default=[bus.PLANT_ENDPOINT], show_default=True,
+                 callback=endpoints, help="zenoh endpoint to connect to, the plant's (repeatable)"),
+    click.option("--zenoh-listen", multiple=True, default=[], callback=endpoints,
+                 help="zenoh endpoint to listen on (repeatable; default: zenoh's own)"),
+]
+
+
+def zenoh_options(fn: Callable) -> Callable:
+    """--zenoh-connect, --zenoh-listen (an appliance's session, appliances.common.bus)."""
+    return _decorate(fn, _ZENOH_OPTIONS)
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """Where an appliance's zenoh session connects and listens (:func:`zenoh_options`)."""
+
+    zenoh_connect: tuple[str, ...]
+    zenoh_listen: tuple[str, ...]
+
+    @classmethod
+    def take(cls, kwargs: dict[str, Any]) -> "ZenohOptions":
+        return cls(tuple(kwargs.pop("zenoh_connect")), tuple(kwargs.pop("zenoh_listen")))
+
+    def open_session(self) -> object:
+        """The session (listen nowhere given: zenoh's default); a refused endpoint is a
+        one-line error."""
+        try:
+            return bus.open_session(listen=list(self.zenoh_listen) or None,
+                                    connect=list(self.zenoh_connect))
+        except Exception as exc:  # zenoh refuses an endpoint it cannot parse or bind
+            raise click.ClickException(f"zenoh session: {exc}") from None

@@ -1,34 +1,49 @@
 """The panel application assembled: the MN's dictionary, the control loop, the Modbus server,
-the app status file. ``python -m appliances.mn_panel`` (``__main__``) is a thin CLI over this.
+the app status file; and the small API an operator interface (the HMI, hmi/) uses: what it may
+show and the changes it may make. ``python -m appliances.mn_panel`` (``__main__``) is a thin CLI
+over this.
 
 Threads: the MN's cycle (the control loop runs inside it, in on_process_data); the Modbus/TCP
 server (its own thread and asyncio loop; the cycle only reads its latest result, one tuple);
 the status writer (``mn_panel.app.json`` next to the status file, 4 times a second: statistics
-and OD status figures are computed there, never in the cycle); the control socket (epl.runtime.control).
-The panel needs no zenoh session: everything it exchanges goes over POWERLINK and Modbus/TCP
-(the HMI reads the MN's dictionary through the control socket).
+and OD status figures are computed there, never in the cycle); the control socket
+(epl.runtime.control); the HMI's threads, which only call the API below. The panel needs no
+zenoh session: everything it exchanges goes over POWERLINK and Modbus/TCP.
+
+The API's reads are plain reads of what the cycle keeps (one dict read of the MN's dictionary,
+one attribute of the MN): no lock the cycle takes; a read may see one cycle's value next to the
+previous cycle's, which a display does not mind. Its changes go where the cell keeps them: the
+panel's command record 0x2000 (with the dictionary's limits, as an SDO write), the camera's
+LDSI_Preset_U8 by SDO, the Modbus server's parameter registers.
 """
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
+import numpy as np
+
+from appliances.cn_drive.process_data import from_units
 from appliances.common.fivebar import FiveBarGeometry
 from appliances.mn_panel.control import PanelLoop
 from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.latency import LatencyRecorder, PreqStamper
-from appliances.mn_panel.objects import Source, panel_entries, status_key
+from appliances.mn_panel.modbus_server import VisionFix
+from appliances.mn_panel.objects import (COMMAND_NAMES, STATUS_SUB, Source, cmd_key,
+                                         panel_entries, status_key)
 from appliances.mn_panel.peers import Peer, configure_mirrors, load_peers, mirror_entries
 from epl.device import MnAppHooks, MnDevice
 from epl.dll.mn import ManagingNode
-from epl.runtime.status import StatusWriter
 from epl.od import ObjectDictionary
 from epl.profiles import node_profile
+from epl.runtime.status import StatusWriter, app_status_path
+from epl.sdo.errors import SdoConnectionClosed
 from epl.transport.base import Transport
 
 log = logging.getLogger("mn_panel")
+#: a transfer cut by a CN reboot is tried again, as epl.runtime.control does
+SDO_ATTEMPTS = 3
 
 
 @dataclass(frozen=True)
@@ -40,6 +55,21 @@ class PanelConfig:
     geometry: FiveBarGeometry = FiveBarGeometry()
     modbus_host: str | None = "127.0.0.1"  # None: no Modbus server (frame source unavailable)
     modbus_port: int = 5020
+
+
+class NotStarted(RuntimeError):
+    """A change asked of the panel before its cycle runs (or of a part it does not have)."""
+
+
+class EventBall(NamedTuple):
+    """The event camera's ball as the MN's mirror of its PRes has it."""
+
+    px: float  # event camera pixels (column, row)
+    py: float
+    x_mm: float  # table frame (the panel's calibration)
+    y_mm: float
+    valid: bool  # BallValid_U8 (True when the layout has no such object)
+    stamp_ns: int
 
 
 def build_od(peers: Mapping[str, Peer], cfg: PanelConfig, cycle_us: int) -> ObjectDictionary:
@@ -54,7 +84,7 @@ def build_od(peers: Mapping[str, Peer], cfg: PanelConfig, cycle_us: int) -> Obje
 
 
 class PanelApp:
-    """Owns the loop and the Modbus server; ``setup`` is run_mn's setup hook."""
+    """Owns the loop and the Modbus server (module doc)."""
 
     def __init__(self, cfg: PanelConfig, nodes: tuple[int, ...]) -> None:
         self.cfg = cfg
@@ -66,9 +96,15 @@ class PanelApp:
         self.server: Any = None
         self.loop: PanelLoop | None = None
         self.mn: ManagingNode | None = None
+        self.device: MnDevice | None = None
         self._status: StatusWriter | None = None
-        self.binding: MnDevice | None = None
-        self.hmi: Any = None  # HMI (issue 9): appliances.mn_panel.hmi.server.HmiServer
+        #: LDSI_Preset_U8 as the camera CN last confirmed it (None: not set from here)
+        self.ldsi_preset: int | None = None
+        cam = self.peers.get("cn_camera")
+        self._preset_key = cam.cn_key("LDSI_Preset_U8") if cam is not None else None
+        self._cam_counters = ({role: cam.mirror_key(name) for role, name in (
+            ("events_in", "EventsIn_U32"), ("events_out", "EventsOut_U32"))}
+            if cam is not None else {})
 
     def build_od(self, cycle_us: int) -> ObjectDictionary:
         return build_od(self.peers, self.cfg, cycle_us)
@@ -78,7 +114,7 @@ class PanelApp:
         return PreqStamper(t, self.peers["cn_drive"].node_id, self.latency)  # type: ignore
 
     def start_modbus(self) -> None:
-        """INTEGRATION POINT (vision branch, merged): the panel's Modbus/TCP server."""
+        """The panel's Modbus/TCP server for the vision PC (none without a host)."""
         if self.cfg.modbus_host is None:
             return
         from appliances.mn_panel.modbus_server import VisionModbusServer
@@ -87,14 +123,12 @@ class PanelApp:
 
     def attach(self, device: MnDevice) -> None:
         """Attach the panel to the MN device: the control loop as its process-data step."""
-        binding = device
         mn = device.mn
-        self.mn = mn
-        self.binding = binding  # HMI (issue 9): its SDO client sets the camera's LDSI preset
+        self.mn, self.device = mn, device
         cam = self.peers.get("cn_camera")
         cam_view = mn.cns.get(cam.node_id) if cam else None
         self.loop = PanelLoop(
-            binding.od, self.peers, self.kin,
+            device.od, self.peers, self.kin,
             frame_source=self.server.latest_position if self.server is not None else None,
             event_arrival_ns=(lambda: cam_view.rpdo_t_ns) if cam_view is not None else None,
             latency=self.latency)
@@ -102,36 +136,13 @@ class PanelApp:
         device.attach(MnAppHooks(on_process_data=self.loop.step,
                                  process_after=cam.node_id if cam is not None else None))
 
-    # --- HMI (issue 9) ------------------------------------------------------------------------
-    def start_hmi(self, host: str, port: int, token_file: str | None) -> None:
-        """The HMI's HTTP server in its own thread; a port in use is logged, never fatal (the
-        cell runs on without its HMI)."""
-        from appliances.mn_panel.hmi.server import HmiServer, load_or_create_token
-
-        token = load_or_create_token(token_file) if token_file else None
-        try:
-            self.hmi = HmiServer(self, host, port, token).start()
-        except OSError as exc:
-            log.warning("HMI not started on %s:%d: %s", host, port, exc)
-            return
-        log.info("HMI on %s (%s)", self.hmi.url,
-                 "changes need the token in " + token_file if token_file
-                 else "view only: no --hmi-token-file")
-
     def start_status(self, status_file: str | None) -> None:
-        path = None
-        if status_file:
-            base = status_file[:-len(".status.json")] if status_file.endswith(".status.json") \
-                else os.path.splitext(status_file)[0]
-            path = base + ".app.json"
-        self._status = StatusWriter(path, self.snapshot)
+        self._status = StatusWriter(app_status_path(status_file), self.snapshot)
         self._status.start()
 
     def stop(self) -> None:
         if self._status:
             self._status.stop()
-        if self.hmi is not None:  # HMI (issue 9)
-            self.hmi.stop()
         if self.server is not None:
             self.server.stop()
 
@@ -153,3 +164,139 @@ class PanelApp:
                              "requests": st.requests, "exceptions": dict(st.exceptions),
                              "stale": self.server.stale}
         return out
+
+    # -- what an operator interface may show (any thread) ---------------------------------------
+    @property
+    def geometry(self) -> FiveBarGeometry:
+        return self.cfg.geometry
+
+    @property
+    def started(self) -> bool:
+        """The panel is attached to its MN (the cycle's values are there to show)."""
+        return self.loop is not None and self.mn is not None
+
+    def network(self) -> dict[str, Any] | None:
+        """The MN and its CNs: NMT states and cycle counters (None before the start)."""
+        mn = self.mn
+        if mn is None:
+            return None
+        c = mn.counters
+        return {"mn": {"state": mn.state.name, "cycles": c.cycles, "skipped": c.cycles_skipped,
+                       "cycle_us": mn.cfg.cycle_us,
+                       "soc_late_max_us": round(c.soc_late_ns_max / 1000, 1)},
+                "cns": {str(n): {"state": cv.state.name, "boot": cv.boot.name,
+                                 "pres_received": cv.pres_received,
+                                 "pres_missed": cv.pres_missed, "lost": cv.lost_count}
+                        for n, cv in mn.cns.items()}}
+
+    def pres_latency_ns(self) -> dict[int, np.ndarray]:
+        """Per CN, the MN's last PReq -> PRes times (ns)."""
+        mn = self.mn
+        return {} if mn is None else {n: r.values() for n, r in mn.pres_latency_ns.items()}
+
+    def latency_ns(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """(samples, sensor -> PReq, arrival -> PReq) ns, as LatencyRecorder.arrays."""
+        return self.latency.arrays()
+
+    def command(self) -> dict[str, int]:
+        """The command record 0x2000 (Panel_Command_REC), by member name."""
+        v = self._values()
+        return {n: v[cmd_key(n)] for n in COMMAND_NAMES}
+
+    def status(self) -> dict[str, int]:
+        """The status record 0x2002 (Panel_Status_REC), by member name."""
+        v = self._values()
+        return {n: v[status_key(n)] for n in STATUS_SUB}
+
+    def loop_figures(self) -> dict[str, Any]:
+        """The control loop's cycles and the text of its last error."""
+        loop = self._loop()
+        return {"cycles": loop.counters.cycles, "last_error_text": loop.last_error_text}
+
+    def ball_event(self) -> EventBall | None:
+        """The event camera's last ball position (None: no camera, or no position yet)."""
+        loop = self.loop
+        if loop is None or loop.cam is None:
+            return None
+        v, k = loop.values, loop.cam
+        stamp = v[k["stamp"]]
+        if not stamp:
+            return None
+        px, py = v[k["x"]] * loop.cam_scale, v[k["y"]] * loop.cam_scale
+        x, y = loop.p2t(px, py)
+        valid = bool(v[k["valid"]]) if k["valid"] is not None else True
+        return EventBall(px, py, x, y, valid, stamp)
+
+    def ball_frame(self) -> tuple[VisionFix, bool] | None:
+        """The vision PC's last result even when stale, and whether it is (None: no server or
+        no result yet)."""
+        srv = self.server
+        if srv is None or srv.last_fix is None:
+            return None
+        return srv.last_fix, srv.stale
+
+    def arm_pose(self) -> tuple[tuple[float, float], tuple[float, float] | None] | None:
+        """The drive's actual motor angles (rad) and the TCP they put the robot at (table mm;
+        None where the arms meet in no pose, e.g. before the drive reported)."""
+        loop = self.loop
+        if loop is None:
+            return None
+        v, d = loop.values, loop.drv
+        xi, sigma = from_units(v[d["pos1"]]), from_units(v[d["pos2"]])
+        try:
+            tcp: tuple[float, float] | None = self.kin.forward(xi, sigma)
+        except ValueError:
+            tcp = None
+        return (xi, sigma), tcp
+
+    def vision_parameters(self) -> dict[str, int] | None:
+        """The vision PC's detector parameters (the Modbus registers; None: no server)."""
+        return self.server.parameters() if self.server is not None else None
+
+    def camera_counters(self) -> dict[str, Any] | None:
+        """The camera's event counters from its PRes mirror, and the LDSI preset last set here
+        (None: no camera CN)."""
+        if "cn_camera" not in self.peers or self.loop is None:
+            return None
+        v = self.loop.values
+        return {**{role: v[k] for role, k in self._cam_counters.items() if k is not None},
+                "ldsi_preset": self.ldsi_preset}
+
+    # -- the changes it may make (any thread but the cycle's) --------------------------------------
+    def set_command(self, name: str, value: int) -> None:
+        """Write one member of the command record 0x2000; the dictionary's limits refuse a bad
+        value (SdoAbortError / ValueError / TypeError, as for an SDO write)."""
+        self._loop().od.set(*cmd_key(name), value)
+
+    def set_ldsi_preset(self, preset: int, timeout_s: float) -> None:
+        """Write LDSI_Preset_U8 on the camera CN by SDO and wait for its answer (retried when a
+        CN reboot cuts the transfer). SdoAbortError if the CN refuses it, TimeoutError."""
+        device, cam = self.device, self.peers.get("cn_camera")
+        if device is None:
+            raise NotStarted("the panel has not started its cycle yet")
+        if cam is None or cam.node_id not in device.mn.cns:
+            raise NotStarted("no camera CN in this cell")
+        index, sub = self._preset_key  # type: ignore[misc]
+        for attempt in range(SDO_ATTEMPTS):
+            try:
+                device.sdo.write(cam.node_id, index, sub, bytes([preset])).result(timeout_s)
+                break
+            except SdoConnectionClosed:
+                if attempt == SDO_ATTEMPTS - 1:
+                    raise
+                log.info("ldsi_preset: SDO connection closed (CN rebooted?), retrying")
+        self.ldsi_preset = preset
+
+    def set_vision_parameters(self, **raw: int) -> dict[str, int]:
+        """Change detector parameters (the Modbus registers; ValueError as for a Modbus write)."""
+        if self.server is None:
+            raise NotStarted("the panel runs no Modbus server (no vision PC)")
+        return self.server.set_parameters(**raw)
+
+    def _loop(self) -> PanelLoop:
+        if self.loop is None:
+            raise NotStarted("the panel has not started its cycle yet")
+        return self.loop
+
+    def _values(self) -> dict:
+        return self._loop().values

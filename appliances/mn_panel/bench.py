@@ -98,7 +98,7 @@ def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:
         loop.step()
 
     # the whole hook: each CN's PRes payload as its TPDO would pack it
-    payloads = {p.node_id: (cod := p.cn_object_dictionary(), TxPdo(cod, 0))
+    payloads = {p.node_id: (cod := p.dictionary(), TxPdo(cod, 0))
                 for p in app.peers.values()}
     cam_od, cam_tx = payloads[cam.node_id]
     cam_keys = {r: (var.index, var.sub) for r in ("x", "y", "stamp")

@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol
 
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.cn_drive.process_data import to_units
 from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.drive_master import AxisMaster
@@ -208,8 +208,7 @@ class PanelLoop:
                 self.last_error_text = str(exc)
                 v[ks["OutOfWorkspace_U32"]] = cn.out_of_workspace & 0xFFFF_FFFF
             else:
-                self._good = (_clip_i32(round(xi * UNITS_PER_RAD)),
-                              _clip_i32(round(sigma * UNITS_PER_RAD)))
+                self._good = (to_units(xi), to_units(sigma))
                 self._good_stamp = stamp
                 cn.samples_used += 1
                 v[ks["TargetX_I32"]] = _clip_i32(round(x * 1000.0))

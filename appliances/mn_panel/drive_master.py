@@ -14,8 +14,8 @@ Per cycle this is a few integer comparisons; the state decoding is one table loo
 """
 from __future__ import annotations
 
-from appliances.cn_drive import cia402
-from appliances.cn_drive.cia402 import CONTROLWORD, Command, ModeOfOperation, State
+from appliances.common import cia402
+from appliances.common.cia402 import CONTROLWORD, Command, ModeOfOperation, State
 
 #: State of every statusword pattern over bits 0..6 (None: no CiA 402 state)
 STATE_OF: tuple[State | None, ...] = tuple(

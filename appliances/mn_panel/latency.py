@@ -18,6 +18,8 @@ from __future__ import annotations
 from array import array
 from typing import Any
 
+import numpy as np
+
 from epl.clock import now_ns
 from epl.constants import MessageType
 from epl.transport.base import Destination, Transport
@@ -54,6 +56,13 @@ class LatencyRecorder:
         self.sensor[k] = t - self._stamp
         self.arrival[k] = t - self._arrival if self._arrival else -1
         self.n += 1
+
+    def arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """(samples so far, sensor_to_preq, arrival_to_preq) ns: numpy views of the rings'
+        filled part (any order, no copy; an arrival of -1: the sample had none)."""
+        m = min(self.n, RING)
+        return (self.n, np.frombuffer(self.sensor, dtype=np.int64)[:m],
+                np.frombuffer(self.arrival, dtype=np.int64)[:m])
 
     def values(self) -> tuple[list[int], list[int]]:
         """(sensor_to_preq, arrival_to_preq) ns of the last up to RING samples (any order)."""

@@ -136,6 +136,11 @@ class VisionModbusServer:
         return fix
 
     @property
+    def last_fix(self) -> VisionFix | None:
+        """The last result even when stale (for display; the robot uses latest_position())."""
+        return self._fix
+
+    @property
     def stale(self) -> bool:
         if self._fix is None or mono_ns() - self._fix_mono > self.stale_ns:
             self._mark_stale()

@@ -110,12 +110,13 @@ def panel_entries(g: FiveBarGeometry, **command_defaults: int) -> list[Entry]:
     return [command_entry(**command_defaults), geometry_entry(g), status_entry()]
 
 
+#: command member name -> sub-index
+COMMAND_SUB: dict[str, int] = {v.name: v.sub for v in command_entry().subs if v.sub}
+COMMAND_NAMES: tuple[str, ...] = tuple(COMMAND_SUB)
+
+
 def cmd_key(name: str) -> tuple[int, int]:
-    e = command_entry()
-    for v in e.subs:
-        if v.name == name:
-            return (COMMAND, v.sub)
-    raise KeyError(name)
+    return (COMMAND, COMMAND_SUB[name])
 
 
 def status_key(name: str) -> tuple[int, int]:

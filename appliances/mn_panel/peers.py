@@ -1,8 +1,9 @@
 """The panel's view of its three CNs: their process data layouts, mirrored in the MN's OD.
 
-Each CN appliance declares its process data once (``appliances/<cn>/process_data.py``: ``LAYOUT``
-and ``MN_BASE``, APPS.md); the panel mirrors it with ``LAYOUT.mn_entries(MN_BASE)`` and maps
-channel ``position in the CN list`` with ``configure_mn``. The control loop needs a handful of
+Each CN appliance declares its process data once (``appliances/<cn>/process_data.py``: ``LAYOUT``,
+``MN_BASE`` and ``object_dictionary()``; docs/DESIGN.md, "Process data"); the panel mirrors it
+with ``LAYOUT.mn_entries(MN_BASE)`` and maps channel ``position in the CN list`` with
+``configure_mn``. That module is all the panel knows of a CN appliance. The control loop needs a handful of
 those values (the camera's ball position, the drive's controlwords ...): :data:`ROLES` names
 them, and :meth:`Peer.key` finds each by NAME (never by position), so a layout may reorder
 or add objects freely; a renamed object fails at start-up with the names the layout has.
@@ -12,13 +13,13 @@ from __future__ import annotations
 import importlib
 import logging
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
-from typing import Mapping
+from typing import Callable, Mapping
 
 from epl.constants import NODE_CAMERA, NODE_DRIVE, NODE_IO
 from epl.od import Entry, ObjectDictionary
 from epl.pdo_layout import CnPdoLayout, PdoVar
-from epl.profiles import NodeProfile, node_profile
 
 log = logging.getLogger("mn_panel.peers")
 
@@ -65,6 +66,8 @@ class Peer:
     channel: int
     layout: CnPdoLayout
     mn_base: int
+    #: a fresh dictionary of the CN itself (its ``process_data.object_dictionary``)
+    dictionary: Callable[[], ObjectDictionary]
     attrs: Mapping[str, object] = field(default_factory=dict)  # other module constants
 
     def var(self, names: tuple[str, ...]) -> PdoVar:
@@ -74,6 +77,22 @@ class Peer:
                 return by_name[n]
         raise KeyError(f"{self.name}: none of {list(names)} in its layout "
                        f"(it has {sorted(by_name)})")
+
+    def mirror_key(self, name: str) -> tuple[int, int] | None:
+        """(index, sub) of the mirror of the mapped object ``name``; None if the layout lacks it."""
+        try:
+            return self.layout.mn_key(self.mn_base, self.var((name,)))
+        except KeyError:
+            return None
+
+    def cn_key(self, name: str) -> tuple[int, int]:
+        """(index, sub) of the object ``name`` in the CN's own dictionary (an SDO target, e.g. a
+        parameter); SdoAbortError if it has none."""
+        return self._cn_od.key(name)
+
+    @cached_property
+    def _cn_od(self) -> ObjectDictionary:
+        return self.dictionary()
 
     def key(self, role: str) -> tuple[int, int] | None:
         """(index, sub) of a role's mirror in the MN's OD; None for a missing optional role."""
@@ -85,15 +104,6 @@ class Peer:
             raise
 
 
-    def cn_object_dictionary(self) -> ObjectDictionary:
-        """A fresh dictionary of the CN itself with its default mapping (tests, benchmarks)."""
-        base = node_profile(self.node_id)
-        od = NodeProfile(base.name, base.node_id, base.identity, base.communication).extended(
-            self.layout.cn_entries()).object_dictionary()
-        self.layout.configure_cn(od)
-        return od
-
-
 def load_peer(name: str, node_id: int, channel: int) -> Peer:
     """The CN's declared layout (``appliances/<name>/process_data.py``)."""
     mod = importlib.import_module(f"appliances.{name}.process_data")
@@ -101,7 +111,7 @@ def load_peer(name: str, node_id: int, channel: int) -> Peer:
     layout: CnPdoLayout = mod.LAYOUT
     if layout.node_id != node_id:
         raise ValueError(f"{name}: LAYOUT is for node {layout.node_id}, the panel expects {node_id}")
-    return Peer(name, node_id, channel, layout, int(mod.MN_BASE), attrs)
+    return Peer(name, node_id, channel, layout, int(mod.MN_BASE), mod.object_dictionary, attrs)
 
 
 def load_peers(nodes: tuple[int, ...] = tuple(n for _, n in CNS)) -> dict[str, Peer]:

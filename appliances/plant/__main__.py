@@ -14,9 +14,7 @@ import time
 import click
 
 from appliances.common import bus
-
-
-from appliances.common.cn_cli import endpoints as _endpoints  # noqa: E402
+from appliances.common.node_cli import endpoints as _endpoints
 
 
 #: the world must keep real time or every sensor stamp ages (a starved plant ran seconds

@@ -11,9 +11,7 @@ import click
 
 from appliances.common import bus
 from appliances.common import modbus_map as mm
-
-
-from appliances.common.cn_cli import endpoints as _endpoints  # noqa: E402
+from appliances.common.node_cli import endpoints as _endpoints
 
 
 def _snapshot(vp) -> dict:

@@ -56,6 +56,16 @@ class StatusWriter:
         self.write()
 
 
+def app_status_path(status_file: str | None) -> str | None:
+    """Where a node's application writes its figures: ``<name>.app.json`` beside the node's
+    ``<name>.status.json`` (any other name: its extension replaced); None without a status file."""
+    if not status_file:
+        return None
+    if status_file.endswith(".status.json"):
+        return status_file[:-len(".status.json")] + ".app.json"
+    return os.path.splitext(status_file)[0] + ".app.json"
+
+
 def mn_snapshot(mn: ManagingNode) -> dict:
     return {
         "node": mn.node_id, "role": "mn", "state": mn.state.name,

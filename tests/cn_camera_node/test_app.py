@@ -184,16 +184,14 @@ def test_parameters_are_od_objects_with_the_filters_limits() -> None:
         v = od.variable(index, 0)
         assert (v.low, v.high) == (TRACKER_LIMITS[name].min, TRACKER_LIMITS[name].max)
     assert od.get(P.PRESET_INDEX) == P.PRESET_NAMES.index("medium")
-    # register() tells the profile registry (eplcell sdo/xdd) the camera's objects
-    from epl import profiles
+    # eplcell sdo/xdd see the camera's objects through the same profile; the stack's profile
+    # registry stays the communication profile alone
+    from eplcell.appliance_profiles import appliance_profile
 
-    bare = profiles.NODE_PROFILES["camera"]
-    try:
-        assert pd.register() is profiles.NODE_PROFILES["camera"]
-        assert node_profile(1).object_dictionary().variable(0x2015, 0).name == "LDSI_TNE_U8"
-        assert len(pd.register().entries) == len(pd.profile().entries)  # idempotent
-    finally:
-        profiles.NODE_PROFILES["camera"] = bare
+    whole = appliance_profile(1)
+    assert whole.entries == pd.profile().entries
+    assert whole.object_dictionary().variable(0x2015, 0).name == "LDSI_TNE_U8"
+    assert 0x2015 not in node_profile(1).object_dictionary()
 
 
 def test_parameter_write_changes_the_next_batch(stream) -> None:

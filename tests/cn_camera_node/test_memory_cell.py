@@ -11,7 +11,7 @@ import pytest
 
 from appliances.cn_camera import params as P
 from appliances.cn_camera import process_data as pd
-from appliances.cn_camera.node import CameraApp, CameraNodeHooks, warm_up
+from appliances.cn_camera.node import CameraApp, CameraNode, warm_up
 from appliances.cn_camera.presets import PRESETS
 from epl.device import CnDevice, MnDevice
 from epl.clock import now_ns
@@ -63,7 +63,7 @@ def cell(stream):
                                               identity=identity_from_od(cn_od)), cn_od)
     cn = device.cn
     app = CameraApp(cn_od)
-    CameraNodeHooks(app).attach(device)
+    device.attach(CameraNode(device, app).app_hooks())
     mn_od = node_profile("mn").extended(pd.LAYOUT.mn_entries(pd.MN_BASE)).object_dictionary()
     mn_od.set(0x1006, 0, CYCLE_US)
     pd.LAYOUT.configure_mn(mn_od, 0, pd.MN_BASE)  # channel 0: CN 1 in the MN's profile

@@ -12,8 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from appliances.cn_drive import process_data as dpd
-from appliances.cn_drive.cia402 import State
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.common.cia402 import State
+from appliances.cn_drive.process_data import UNITS_PER_RAD
 from appliances.cn_io import process_data as ipd
 from epl.clock import now_ns
 from epl.od import ObjectDictionary

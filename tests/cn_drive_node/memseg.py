@@ -14,7 +14,6 @@ from epl.device import CnDevice, MnAppHooks, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
-from epl.profiles import node_profile
 from epl.transport.memory import MemoryHub
 from tests.cn_drive_node.harness import Panel, mn_dictionary
 
@@ -38,18 +37,18 @@ class MemorySegment:
         self.io: IoNode | None = None
         nodes = []
         if drive:
-            cn, binding, od = self._cn(dpd.LAYOUT)
-            self.drive = DriveNode(cn, binding, od, wire=self.wire,
+            device = self._cn(dpd)
+            self.drive = DriveNode(device, wire=self.wire,
                                    publish_angles=lambda *a: self.angles.append(a))
-            binding.attach(self.drive.app_hooks())
-            self._loop(cn, self.drive.idle)
+            device.attach(self.drive.app_hooks())
+            self._loop(device.cn, self.drive.idle)
             nodes.append(dpd.NODE_ID)
         if io:
-            cn, binding, od = self._cn(ipd.LAYOUT)
-            self.io = IoNode(cn, binding, od, wire=self._on_wire,
+            device = self._cn(ipd)
+            self.io = IoNode(device, wire=self._on_wire,
                              publish_outputs=lambda *a: self.outputs_log.append(a))
-            binding.attach(self.io.app_hooks())
-            self._loop(cn, self.io.idle)
+            device.attach(self.io.app_hooks())
+            self._loop(device.cn, self.io.idle)
             nodes.append(ipd.NODE_ID)
         self.mn_od = mn_dictionary(drive, io)
         self.mn_od.set(0x1006, 0, cycle_us)  # the MN writes it to each CN at boot
@@ -66,9 +65,9 @@ class MemorySegment:
         self.wire_log.append((t, closed, state, inputs))
         self.wire.feed(closed, t)  # the wire to the drive, without zenoh
 
-    def _cn(self, layout):
-        od = layout.cn_profile(node_profile(layout.node_id)).object_dictionary()
-        layout.configure_cn(od)
+    def _cn(self, process_data) -> CnDevice:
+        layout = process_data.LAYOUT
+        od = process_data.object_dictionary()
         if layout is dpd.LAYOUT:
             # 5 (not 3) missed cycles: threads sharing one GIL on a shared host skip cycles
             od.set(dpd.PARAMS, 1, COMMAND_TIMEOUT_CYCLES)
@@ -78,7 +77,7 @@ class MemorySegment:
         device = CnDevice(self.hub.attach(layout.node_id),
                           CnConfig(layout.node_id, cycle_us=self.cycle_us), od)
         self.cns[layout.node_id] = device.cn
-        return device.cn, device, od
+        return device
 
     def _loop(self, cn: ControlledNode, idle: Callable) -> None:
         def run() -> None:

@@ -7,8 +7,9 @@ import time
 import pytest
 
 from appliances.cn_drive import process_data as pd
-from appliances.cn_drive.cia402 import State
-from appliances.cn_drive.drive import UNITS_PER_RAD, DriveConfig, from_units
+from appliances.common.cia402 import State
+from appliances.cn_drive.drive import DriveConfig
+from appliances.cn_drive.process_data import UNITS_PER_RAD, from_units
 from epl.transport.memory import Fault, FaultAction, MemoryHub
 from tests.cn_drive_node.harness import sw_state
 from tests.cn_drive_node.memseg import MemorySegment
@@ -24,10 +25,8 @@ def _enabled(seg: MemorySegment) -> bool:
 
 def test_layout_sizes_and_names() -> None:
     from epl.pdo import RxPdo, TxPdo
-    from epl.profiles import node_profile
 
-    od = pd.LAYOUT.cn_profile(node_profile(2)).object_dictionary()
-    pd.LAYOUT.configure_cn(od)
+    od = pd.object_dictionary()
     assert RxPdo(od, 0).size == 22 and TxPdo(od, 0).size == 43
     assert pd.var_named("SensorStamp_U64").data_type.name == "UNSIGNED64"
     with pytest.raises(KeyError, match="known"):

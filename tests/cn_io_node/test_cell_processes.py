@@ -12,7 +12,7 @@ from appliances.cn_io.paths import ValveSequencer
 from appliances.cn_io import process_data as pd
 from tests.cn_drive_node.cell import Cell
 from tests.cn_drive_node.harness import sw_state
-from appliances.cn_drive.cia402 import State
+from appliances.common.cia402 import State
 
 CYCLE_US = 2000  # the shared 2-core host cannot hold 1 ms for 4 Python processes + a test
 

@@ -4,14 +4,12 @@ from __future__ import annotations
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from appliances.cn_io import process_data as pd
 from appliances.cn_io.io_image import ESTOP_ROBOT_OK_BIT, RELAY_CLOSED_BIT
 from appliances.cn_io.paths import ValveSequencer
-from appliances.cn_io.safety import RelayState
-from appliances.common import bus
+from appliances.cn_io.process_data import RelayState
 from epl.clock import now_ns
 from tests.cn_drive_node.memseg import MemorySegment
 
@@ -59,10 +57,8 @@ def _start(seg: MemorySegment) -> None:
 
 def test_layout_sizes_and_io_image_first() -> None:
     from epl.pdo import RxPdo, TxPdo
-    from epl.profiles import node_profile
 
-    od = pd.LAYOUT.cn_profile(node_profile(3)).object_dictionary()
-    pd.LAYOUT.configure_cn(od)
+    od = pd.object_dictionary()
     assert RxPdo(od, 0).size == 5 and TxPdo(od, 0).size == 17
     assert [v.name for v in pd.LAYOUT.rpdo[:2]] == ["WriteOutput8Bit1_U8", "WriteOutput8Bit2_U8"]
     assert pd.LAYOUT.tpdo[0].name == "ReadInput8Bit1_U8"
@@ -169,30 +165,6 @@ def test_comm_loss_puts_the_valves_in_their_safe_state() -> None:
         seg.wait(lambda: seg.io.outputs.actual & 0xFF == 0, 2, "valves off")
         assert seg.io.program.stats.comm_timeouts == 1
         assert seg.io.outputs.actual & 0x100  # the light is not part of the safe state
-
-
-def test_record_publisher_encodes_what_bus_decodes() -> None:
-    from appliances.cn_io.node import STO_WIRE_SCHEMA, RecordPublisher
-
-    class Session:
-        def declare_publisher(self, key, **kw):
-            return None
-
-    for schema, fmt, fields, dtype in (
-            (bus.SCHEMAS[bus.Key.ANGLES], "<qdd", (123, 1.5, -0.25), bus.ANGLES_DTYPE),
-            (bus.SCHEMAS[bus.Key.OUTPUTS], "<qBB", (7, 0x30, 1), bus.OUTPUTS_DTYPE),
-            (STO_WIRE_SCHEMA, "<qBBB", (9, 1, 2, 0x0B), STO_WIRE_SCHEMA.arrays[0].dtype)):
-        pub = RecordPublisher(Session(), schema, fmt)
-        raw = pub.encode(*fields, t_data_ns=42)
-        msg = bus.decode(schema, raw)
-        rec = np.array([fields], dtype=dtype)
-        assert msg.arrays[schema.arrays[0].name].tobytes() == rec.tobytes()
-        assert (msg.t_data_ns, msg.seq, msg.epoch) == (42, 0, pub.epoch)
-        ref = bus.encode(schema, [rec], seq=0, epoch=pub.epoch, t_data_ns=42,
-                         t_sent_ns=msg.t_sent_ns)
-        assert raw == ref
-    with pytest.raises(ValueError, match="format"):
-        RecordPublisher(Session(), bus.SCHEMAS[bus.Key.ANGLES], "<qd")
 
 
 def test_a_path_chosen_before_the_reset_starts_with_its_prelude_when_the_relay_closes() -> None:

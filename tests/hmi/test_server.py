@@ -1,6 +1,6 @@
 """The HMI server in process, on an ephemeral port, over a real PanelApp (its dictionary and
-control loop; no network, no MN cycle): routes, the token, bad input, changes reaching the OD,
-the stream's pace."""
+control loop on an MN device over the in-memory transport, whose cycle does not run): routes,
+the token, bad input, changes reaching the OD, the stream's pace."""
 from __future__ import annotations
 
 import json
@@ -12,9 +12,12 @@ import urllib.request
 import pytest
 
 from appliances.mn_panel.app import PanelApp, PanelConfig
-from appliances.mn_panel.control import PanelLoop
 from appliances.mn_panel.hmi.server import HmiServer, load_or_create_token
 from appliances.mn_panel.objects import Source, cmd_key
+from epl.device import MnDevice
+from epl.dll.mn import MnConfig
+from epl.runtime.process import cn_specs_from_od
+from epl.transport.memory import MemoryHub
 
 TOKEN = "s3cret-token"
 
@@ -23,7 +26,6 @@ TOKEN = "s3cret-token"
 def hmi():
     app = PanelApp(PanelConfig(modbus_host=None), (1, 2, 3))
     srv = HmiServer(app, "127.0.0.1", 0, TOKEN).start()
-    app.hmi = srv
     yield app, srv, f"http://127.0.0.1:{srv.port}/"
     srv.stop()
 
@@ -66,8 +68,11 @@ def test_changes_need_the_token_and_reach_the_od(hmi) -> None:
     assert srv.refused == 2
     code, r = post(url, body)  # right token, but no cycle yet
     assert code == 400 and "not started" in r["error"]
+    code, r = post(url, b'{"ldsi_preset": 1}')
+    assert code == 400 and "not started" in r["error"]
     od = app.build_od(1000)
-    app.loop = PanelLoop(od, app.peers, app.kin)
+    hub = MemoryHub()
+    app.attach(MnDevice(hub.attach(240), cn_specs_from_od(od, (1, 2, 3)), MnConfig(), od))
     code, r = post(url, json.dumps({"path": 3, "speed": "high", "source": "manual",
                                     "manual_x": 210.5, "light": 0}).encode())
     assert code == 200 and r["applied"]["manual_x"] == 210.5, r
@@ -77,7 +82,7 @@ def test_changes_need_the_token_and_reach_the_od(hmi) -> None:
     assert v[cmd_key("Light_U8")] == 0
     # refused: out of range, unknown, malformed; the value stays
     for bad in (b'{"path": 7}', b'{"speed": "fast"}', b'{"colour": 1}', b'not json', b'[]',
-                b'{"vision": {"roi_x": 1}}', b'{"ldsi_preset": 1}', b'{"light": true}'):
+                b'{"vision": {"roi_x": 1}}', b'{"light": true}'):
         code, r = post(url, bad)
         assert code == 400 and r["ok"] is False, (bad, r)
     assert v[cmd_key("Path_U8")] == 3

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from appliances.cn_drive.drive import AxisCommand, Drive, DriveInputs, from_units, to_units
+from appliances.cn_drive.drive import AxisCommand, Drive, DriveInputs
+from appliances.cn_drive.process_data import from_units, to_units
 from appliances.mn_panel.app import PanelConfig, build_od
 from appliances.mn_panel.control import PanelLoop
 from appliances.mn_panel.kinematics import Kinematics

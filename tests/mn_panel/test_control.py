@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from appliances.cn_drive.cia402 import State
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.common.cia402 import State
+from appliances.cn_drive.process_data import UNITS_PER_RAD
 from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.control import RESET_PULSE_CYCLES, camera_px_per_unit

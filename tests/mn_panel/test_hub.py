@@ -16,11 +16,11 @@ import time
 import pytest
 
 from appliances.cn_drive import process_data as dpd
-from appliances.cn_drive.cia402 import State
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.common.cia402 import State
+from appliances.cn_drive.process_data import UNITS_PER_RAD
 from appliances.cn_drive.node import DriveNode, StoWire
 from appliances.cn_io.node import IoNode
-from appliances.cn_io.safety import RelayState
+from appliances.cn_io.process_data import RelayState
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source, cmd_key, status_key
 from epl.device import CnDevice, MnDevice
@@ -52,17 +52,16 @@ class Segment:
         for n in (2, 3):
             self.od.set(0x1F92, n, CYCLE_US * 500)  # PRes timeout: half a cycle, ns
         self.wire = StoWire()
-        drive_cn, drive_b, drive_od = self._cn("cn_drive")
-        drive_od.set(dpd.PARAMS, 1, 5)  # 5 missed cycles before the quick stop (shared GIL)
-        drive_od.set(dpd.PARAMS, 2, 250)  # STO wire timeout 250 ms: heartbeat threads, one GIL
-        self.drive = DriveNode(drive_cn, drive_b, drive_od, wire=self.wire)
-        drive_b.attach(self.drive.app_hooks())
-        io_cn, io_b, io_od = self._cn("cn_io")
-        self.io = IoNode(io_cn, io_b, io_od,
-                         wire=lambda t, closed, state, inputs: self.wire.feed(closed, t))
-        io_b.attach(self.io.app_hooks())
-        self._loop(drive_cn, self.drive.idle)
-        self._loop(io_cn, self.io.idle)
+        drive = self._cn("cn_drive")
+        drive.od.set(dpd.PARAMS, 1, 5)  # 5 missed cycles before the quick stop (shared GIL)
+        drive.od.set(dpd.PARAMS, 2, 250)  # STO wire timeout 250 ms: heartbeat threads, one GIL
+        self.drive = DriveNode(drive, wire=self.wire)
+        drive.attach(self.drive.app_hooks())
+        io = self._cn("cn_io")
+        self.io = IoNode(io, wire=lambda t, closed, state, inputs: self.wire.feed(closed, t))
+        io.attach(self.io.app_hooks())
+        self._loop(drive.cn, self.drive.idle)
+        self._loop(io.cn, self.io.idle)
         self.t = self.app.wrap_transport(self.hub.attach(240))
         device = MnDevice(self.t, cn_specs_from_od(self.od, (2, 3)),
                           MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5), self.od)
@@ -73,13 +72,13 @@ class Segment:
         # the plant's button sampler: both E-stops released, reset button not pressed
         self.threads.append(threading.Thread(target=self._buttons, daemon=True))
 
-    def _cn(self, name: str):
+    def _cn(self, name: str) -> CnDevice:
         peer = self.app.peers[name]
-        od = peer.cn_object_dictionary()
+        od = peer.dictionary()
         od.set(0x1006, 0, CYCLE_US)
         device = CnDevice(self.hub.attach(peer.node_id), CnConfig(
             peer.node_id, cycle_us=CYCLE_US, identity=identity_from_od(od)), od)
-        return device.cn, device, od
+        return device
 
     def _loop(self, cn: ControlledNode, idle) -> None:
         def run() -> None:

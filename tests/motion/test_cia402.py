@@ -5,8 +5,8 @@ import itertools
 
 import pytest
 
-from appliances.cn_drive import cia402
-from appliances.cn_drive.cia402 import Command, State
+from appliances.common import cia402
+from appliances.common.cia402 import Command, State
 
 S, C = State, Command
 

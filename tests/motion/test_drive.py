@@ -5,11 +5,10 @@ import math
 
 import pytest
 
-from appliances.cn_drive import cia402
-from appliances.cn_drive.cia402 import SW, ErrorCode, ModeOfOperation, State
-from appliances.cn_drive.drive import (
-    AxisCommand, Drive, DriveConfig, DriveInputs, DriveOutputs, from_units, to_units,
-)
+from appliances.common import cia402
+from appliances.common.cia402 import SW, ErrorCode, ModeOfOperation, State
+from appliances.cn_drive.drive import AxisCommand, Drive, DriveConfig, DriveInputs, DriveOutputs
+from appliances.cn_drive.process_data import from_units, to_units
 
 DT = 0.001
 PP, HOMING = int(ModeOfOperation.PROFILE_POSITION), int(ModeOfOperation.HOMING)

@@ -6,7 +6,8 @@ import itertools
 import pytest
 
 from appliances.cn_io.io_image import RELAY_CLOSED_BIT, InputImage, OutputImage, pack_inputs
-from appliances.cn_io.safety import RelayState, SafetyRelay, gate_outputs
+from appliances.cn_io.process_data import RelayState
+from appliances.cn_io.safety import SafetyRelay, gate_outputs
 
 DT = 0.001
 RUN, STOPPED, AWAIT = RelayState.RUN, RelayState.STOPPED, RelayState.AWAIT_RESET

@@ -5,8 +5,8 @@ import json
 
 from click.testing import CliRunner
 
-from appliances.cn_drive import cia402
-from appliances.cn_drive.cia402 import State
+from appliances.common import cia402
+from appliances.common.cia402 import State
 from appliances.cn_drive.drive import AxisCommand, Drive, DriveInputs
 from appliances.cn_io.io_image import OutputImage, pack_inputs
 from appliances.cn_io.safety import SafetyRelay, gate_outputs

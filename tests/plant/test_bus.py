@@ -108,3 +108,26 @@ def test_loopback_pub_sub_no_gap_and_malformed_counted(endpoint: str) -> None:
     finally:
         b.close()
         a.close()
+
+
+def test_record_publisher_encodes_what_bus_decodes() -> None:
+    class Session:
+        def declare_publisher(self, key, **kw):
+            return None
+
+    for key, fmt, fields, dtype in (
+            (bus.Key.ANGLES, "<qdd", (123, 1.5, -0.25), bus.ANGLES_DTYPE),
+            (bus.Key.OUTPUTS, "<qBB", (7, 0x30, 1), bus.OUTPUTS_DTYPE),
+            (bus.Key.STO_WIRE, "<qBBB", (9, 1, 2, 0x0B), bus.STO_WIRE_DTYPE)):
+        schema = bus.SCHEMAS[key]
+        pub = bus.RecordPublisher(Session(), key, fmt)
+        raw = pub.encode(*fields, t_data_ns=42)
+        msg = bus.decode(schema, raw)
+        rec = np.array([fields], dtype=dtype)
+        assert msg.arrays[schema.arrays[0].name].tobytes() == rec.tobytes()
+        assert (msg.t_data_ns, msg.seq, msg.epoch) == (42, 0, pub.epoch)
+        ref = bus.encode(schema, [rec], seq=0, epoch=pub.epoch, t_data_ns=42,
+                         t_sent_ns=msg.t_sent_ns)
+        assert raw == ref
+    with pytest.raises(ValueError, match="format"):
+        bus.RecordPublisher(Session(), bus.Key.ANGLES, "<qd")

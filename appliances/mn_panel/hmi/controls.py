@@ -1,14 +1,14 @@
 """What the operator may change on the HMI, checked, applied and logged.
 
-Each change is one named knob with its value; it goes where the cell keeps it:
+Each change is one named knob with its value; it goes where the cell keeps it, through the
+panel's API for changes (PanelApp.set_command, set_ldsi_preset, set_vision_parameters):
 
 * ``source`` (event/frame/manual/home), ``manual_x`` / ``manual_y`` (mm), ``path`` (0..3),
   ``speed`` (0..2 or low/medium/high), ``light`` (0/1), ``reset_ack`` (1): the panel's own
   command record 0x2000 (the control loop reads it every cycle; the limits of the dictionary
   refuse a bad value, as for an SDO write);
-* ``ldsi_preset`` (0..2 or low/medium/high): LDSI_Preset_U8 0x2010 on the camera CN (node 1),
-  by SDO through the MN's SDO client, waited for (≤ SDO_TIMEOUT_S): the answer says whether
-  the CN took it;
+* ``ldsi_preset`` (0..2 or low/medium/high): LDSI_Preset_U8 on the camera CN, by SDO through
+  the MN's SDO client, waited for (≤ SDO_TIMEOUT_S): the answer says whether the CN took it;
 * ``vision`` ({name: value}): the vision PC's detector parameters, the Modbus server's register
   image (``set_parameters``, validated like a Modbus write).
 
@@ -21,20 +21,14 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
-from appliances.mn_panel.objects import Source, cmd_key
-from epl.sdo.errors import SdoAbortError, SdoConnectionClosed
-
-if TYPE_CHECKING:
-    from appliances.mn_panel.app import PanelApp
+from appliances.mn_panel.app import NotStarted, PanelApp
+from appliances.mn_panel.objects import Source
+from epl.sdo.errors import SdoAbortError
 
 log = logging.getLogger("mn_panel.hmi")
 SDO_TIMEOUT_S = 5.0
-#: a transfer cut by a CN reboot is tried again, as epl.runtime.control does
-SDO_ATTEMPTS = 3
-CAMERA_NODE = 1
-LDSI_PRESET_INDEX = 0x2010  # appliances.cn_camera.params.PRESET_INDEX
 LEVELS = ("low", "medium", "high")
 
 
@@ -72,43 +66,30 @@ def _mm(value: Any, what: str) -> int:
 
 @dataclass
 class Controls:
-    app: "PanelApp"
+    app: PanelApp
     #: called with each accepted change record (the state builder keeps the last few)
     record: Callable[[dict[str, Any]], None] | None = None
-    ldsi_preset: int | None = None  # as last confirmed by the camera CN
 
     def _od(self, name: str, value: int) -> None:
-        loop = self.app.loop
-        if loop is None:
-            raise ChangeError("the panel has not started its cycle yet")
         try:
-            loop.od.set(*cmd_key(name), value)
+            self.app.set_command(name, value)
+        except NotStarted as exc:
+            raise ChangeError(str(exc)) from None
         except (SdoAbortError, ValueError, TypeError) as exc:
             raise ChangeError(f"{name}: {exc}") from None
 
     def _sdo_preset(self, preset: int) -> None:
-        mn = self.app.mn
-        binding = self.app.binding
-        if binding is None or mn is None or CAMERA_NODE not in mn.cns:
-            raise ChangeError("no camera CN (node 1) in this cell")
         try:
-            for attempt in range(SDO_ATTEMPTS):
-                try:
-                    binding.sdo.write(CAMERA_NODE, LDSI_PRESET_INDEX, 0,
-                                      bytes([preset])).result(SDO_TIMEOUT_S)
-                    break
-                except SdoConnectionClosed:
-                    if attempt == SDO_ATTEMPTS - 1:
-                        raise
-                    log.info("ldsi_preset: SDO connection closed (CN rebooted?), retrying")
+            self.app.set_ldsi_preset(preset, SDO_TIMEOUT_S)
+        except NotStarted as exc:
+            raise ChangeError(str(exc)) from None
         except SdoAbortError as exc:
             raise ChangeError(f"ldsi_preset: the camera refused it: {exc}") from None
         except TimeoutError:
-            raise ChangeError(f"ldsi_preset: no SDO answer from node 1 in {SDO_TIMEOUT_S} s") \
+            raise ChangeError(f"ldsi_preset: no SDO answer from the camera in {SDO_TIMEOUT_S} s") \
                 from None
         except Exception as exc:
             raise ChangeError(f"ldsi_preset: {type(exc).__name__}: {exc}") from None
-        self.ldsi_preset = preset
 
     def apply_one(self, name: str, value: Any) -> Any:
         """Apply one change; returns the value as stored. ChangeError if refused."""
@@ -146,14 +127,13 @@ class Controls:
             self._sdo_preset(p)
             return p
         if name == "vision":
-            srv = self.app.server
-            if srv is None:
-                raise ChangeError("vision: the panel runs no Modbus server (no vision PC)")
             if not isinstance(value, dict) or not value:
                 raise ChangeError("vision: give {parameter: value, ...}")
             try:
                 ints = {str(k): _int(v, f"vision.{k}", 0, 0xFFFF) for k, v in value.items()}
-                return srv.set_parameters(**ints)
+                return self.app.set_vision_parameters(**ints)
+            except NotStarted as exc:
+                raise ChangeError(f"vision: {exc}") from None
             except ValueError as exc:
                 raise ChangeError(str(exc)) from None
         raise ChangeError(f"unknown setting {name!r}; known: source, manual_x, manual_y, path, "

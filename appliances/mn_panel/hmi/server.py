@@ -59,6 +59,23 @@ def load_or_create_token(path: str | os.PathLike) -> str:
     return tok
 
 
+def start_hmi(app: "PanelApp", host: str, port: int,
+              token_file: str | None) -> "HmiServer | None":
+    """The panel's HMI on ``host:port`` in its own thread, changes allowed with the token in
+    ``token_file`` (created if absent; None: view only). A port in use is logged, never fatal
+    (the cell runs on without its HMI): None then. OSError if the token file cannot be made."""
+    token = load_or_create_token(token_file) if token_file else None
+    try:
+        hmi = HmiServer(app, host, port, token).start()
+    except OSError as exc:
+        log.warning("HMI not started on %s:%d: %s", host, port, exc)
+        return None
+    log.info("HMI on %s (%s)", hmi.url,
+             "changes need the token in " + token_file if token_file
+             else "view only: no --hmi-token-file")
+    return hmi
+
+
 class HmiServer:
     """``start()`` binds (OSError if it cannot) and serves in a daemon thread; ``stop()``."""
 

@@ -2,7 +2,9 @@
 
 Declared as data: the controlword decoding, the transition table (numbered as in the standard's
 state diagram) and the statusword state patterns are tables over enums; the drive model asks
-`transition(state, command)` once per cycle and never encodes a state by hand.
+`transition(state, command)` once per cycle and never encodes a state by hand. Both ends of
+the drive's process data use it: the drive model (cn_drive/drive.py) and the panel's axis masters
+(mn_panel/drive_master.py), so the words on the bus mean the same to each.
 
 Objects (per axis; the second axis of a multi-axis drive uses index + 0x800, as CiA 402 does):
 0x6040 controlword, 0x6041 statusword, 0x6060 modes of operation, 0x6061 modes display,
