@@ -18,12 +18,16 @@ Conventions (fixed here, documented in the table):
 """
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
-from appliances.common.geometry import FRAME_CAMERA
+import numpy as np
+
+from appliances.common.geometry import (BALL_RADIUS_MM, FRAME_CAMERA, TABLE_X_MM, TABLE_Y_MM,
+                                        PinholeCamera)
 
 UNIT_ID = 1
 #: the panel's Modbus/TCP port in UDP (loopback) mode; 502 needs root and may be taken
@@ -218,6 +222,28 @@ def check_params(raw: Mapping[str, int]) -> str | None:
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in PARAMS.fields if f.access is Access.PARAM)
+
+
+def default_params(camera: PinholeCamera = FRAME_CAMERA, *, light_on: bool = True) -> dict[str, int]:
+    """The parameters' power-up values (the panel's server starts with them, the vision PC's
+    pipeline too), from the frame camera's calibration: the ROI is the table inside its walls,
+    the area range brackets the ball's eroded disc (and a motion-blur streak). light_on=False
+    gives the band a dark table needs (the operator's job on the HMI; here for tests and
+    benches)."""
+    xs = np.array([0.0, TABLE_X_MM, 0.0, TABLE_X_MM])
+    ys = np.array([0.0, 0.0, TABLE_Y_MM, TABLE_Y_MM])
+    u, v = camera.table_to_pixel(xs, ys, BALL_RADIUS_MM)  # the walls at ball-centre height
+    # inner box of the (slightly rotated) table outline: no wall pixels inside the ROI
+    x0 = max(0, math.ceil(max(u[0], u[2])))
+    x1 = min(camera.width, math.floor(min(u[1], u[3])) + 1)
+    y0 = max(0, math.ceil(max(v[2], v[3])))
+    y1 = min(camera.height, math.floor(min(v[0], v[1])) + 1)
+    r_px = camera.fx * BALL_RADIUS_MM / (camera.C[2] - BALL_RADIUS_MM)
+    erode = 1 if light_on else 2
+    disc = math.pi * (r_px - erode) ** 2
+    lo, hi = (150, 255) if light_on else (11, 60)
+    return dict(zip(PARAM_NAMES, (x0, y0, x1 - x0, y1 - y0, lo, hi, erode, int(0.4 * disc),
+                                  int(2.5 * disc))))
 
 
 def markdown_table() -> str:

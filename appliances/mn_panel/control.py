@@ -31,6 +31,7 @@ from typing import Callable, Mapping, Protocol
 
 from appliances.cn_drive.process_data import to_units
 from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
+from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.drive_master import AxisMaster
 from appliances.mn_panel.kinematics import Kinematics
@@ -45,7 +46,7 @@ RESET_PULSE_CYCLES = 20
 #: camera module constants giving the pixel fixed point: pixels per LSB, or LSBs per pixel
 PX_PER_LSB_NAMES = ("PX_PER_UNIT",)
 LSB_PER_PX_NAMES = ("BALL_SCALE",)
-_OK = 1  # appliances.common.modbus_map.BlobStatus.OK
+_OK = int(BlobStatus.OK)  # an int: compared every cycle
 _I32 = (-0x8000_0000, 0x7FFF_FFFF)
 
 

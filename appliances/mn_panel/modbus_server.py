@@ -110,11 +110,7 @@ class VisionModbusServer:
             self._ends[f.end] = 1
             if f.access is not Access.PANEL:
                 self._writable[f.address:f.end] = b"\x01" * f.words
-        if params is None:
-            from appliances.vision_pc.pipeline import PipelineParams
-
-            params = PipelineParams.for_camera().as_raw()
-        self.set_parameters(**params)
+        self.set_parameters(**(mm.default_params() if params is None else params))
         self.stats.param_changes = 0
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from appliances.common import modbus_map
-from appliances.common.geometry import BALL_RADIUS_MM, FRAME_CAMERA, TABLE_X_MM, TABLE_Y_MM, PinholeCamera
+from appliances.common.geometry import BALL_RADIUS_MM, FRAME_CAMERA, PinholeCamera
 from appliances.common.modbus_map import BlobStatus
 
 _KERNEL = np.ones((3, 3), np.uint8)
@@ -46,22 +46,9 @@ class PipelineParams:
 
     @classmethod
     def for_camera(cls, camera: PinholeCamera = FRAME_CAMERA, *, light_on: bool = True) -> PipelineParams:
-        """Defaults from the calibration: the ROI is the table inside its walls, the area range
-        brackets the ball's eroded disc (and a motion-blur streak). light_on=False gives the
-        band a dark table needs (the operator's job on the HMI; here for tests and benches)."""
-        xs = np.array([0.0, TABLE_X_MM, 0.0, TABLE_X_MM])
-        ys = np.array([0.0, 0.0, TABLE_Y_MM, TABLE_Y_MM])
-        u, v = camera.table_to_pixel(xs, ys, BALL_RADIUS_MM)  # the walls at ball-centre height
-        # inner box of the (slightly rotated) table outline: no wall pixels inside the ROI
-        x0 = max(0, math.ceil(max(u[0], u[2])))
-        x1 = min(camera.width, math.floor(min(u[1], u[3])) + 1)
-        y0 = max(0, math.ceil(max(v[2], v[3])))
-        y1 = min(camera.height, math.floor(min(v[0], v[1])) + 1)
-        r_px = camera.fx * BALL_RADIUS_MM / (camera.C[2] - BALL_RADIUS_MM)
-        erode = 1 if light_on else 2
-        disc = math.pi * (r_px - erode) ** 2
-        lo, hi = (150, 255) if light_on else (11, 60)
-        return cls(x0, y0, x1 - x0, y1 - y0, lo, hi, erode, int(0.4 * disc), int(2.5 * disc))
+        """The register map's defaults for this camera (modbus_map.default_params: what the
+        panel's server powers up with)."""
+        return cls(**modbus_map.default_params(camera, light_on=light_on))
 
     def as_raw(self) -> dict[str, int]:
         return asdict(self)
