@@ -1,7 +1,7 @@
 """`eplcell bench …`: benchmarks whose figures go into docs/BENCHMARKS.md.
 
-Each benchmark registers itself as a subcommand here; the implementations live next to the code
-they measure.
+Each benchmark registers itself as a subcommand here; the implementations live in epltools/bench/
+(those that span several appliances, or the stack) or next to the one appliance they measure.
 """
 from __future__ import annotations
 
@@ -13,15 +13,15 @@ import click
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
     "segment": "eplcell.bench_segment",
-    "plant": "appliances.plant.bench",
-    "drive": "appliances.cn_drive.bench",
+    "plant": "epltools.bench.plant",
+    "drive": "epltools.bench.drive",
     "latency": "epltools.bench.latency",
     "transport": "epltools.bench.transport",
     "pdo": "epltools.bench.pdo",
     "ldsi": "appliances.cn_camera.bench",
     "tracker": "appliances.cn_camera.bench_tracker",
-    "vision": "appliances.vision_pc.bench",
-    "panel": "appliances.mn_panel.bench",
+    "vision": "epltools.bench.vision",
+    "panel": "epltools.bench.panel",
 }
 
 

@@ -52,7 +52,7 @@ def test_estop_stops_robot_and_valves_and_restart_needs_reset_and_enable() -> No
 
 
 def test_bench_command_runs_and_reports_json() -> None:
-    from appliances.cn_drive.bench import command
+    from epltools.bench.drive import command
 
     res = CliRunner().invoke(command, ["--cycles", "200", "--repeat", "1", "--json"])
     assert res.exit_code == 0, res.output
