@@ -1,8 +1,8 @@
 """Each node's whole dictionary, application objects included, for the CLI tools.
 
 `epl.profiles` knows the communication objects; the appliances add theirs (0x2000+): a CN in
-its ``process_data.profile()`` (appliances.common.cn_dictionary, the one way a CN's dictionary
-is built), the panel in its mirror of the CNs and its own objects. `eplcell sdo` (to know a
+its ``process_data.LAYOUT`` (appliances.common.cn_dictionary, the one way a CN's dictionary is
+built, as its ``object_dictionary()``), the panel in its mirror of the CNs and its own objects. `eplcell sdo` (to know a
 value's type) and `eplcell xdd` (to describe the device a configuration tool will meet) want
 the whole thing, built here from the same declarations the appliances run on.
 """
@@ -28,5 +28,7 @@ def appliance_profile(node: str | int) -> NodeProfile:
         cfg = PanelConfig()
         return base.extended(mirror_entries(load_peers()) + panel_entries(cfg.geometry))
     if app is not None:
-        return importlib.import_module(f"appliances.{app}.process_data").profile()
+        from appliances.common.cn_dictionary import cn_profile
+
+        return cn_profile(importlib.import_module(f"appliances.{app}.process_data").LAYOUT)
     return base

@@ -2,8 +2,8 @@
 
 Threads: zenoh delivers ``cell/plant/events`` samples on its own threads; :meth:`CameraApp.
 on_message` only appends the decoded batch to a bounded inbox (overflow counted). All work runs
-in the node's thread, in :meth:`CameraApp.step` (called from ``run_cn``'s ``idle`` after every
-frame the CN handled), one LDSI + tracker call per zenoh sample, so the OD, the filter state and
+in the node's thread, in :meth:`CameraApp.step` (the device's application step, which
+``run_cn`` calls after every poll of the CN), one LDSI + tracker call per zenoh sample, so the OD, the filter state and
 the SDO server (which also runs in the node's thread) never race.
 
 When: the CN answers its PReq with a PRes it built beforehand, so work done between the SoC and

@@ -26,19 +26,19 @@ TPDO — in the camera's PRes, record 0x2001 Cam_Ball_REC (MN mirror 0x2101), pa
 X/Y keep the last position when BallValid_U8 drops. The parameters (0x2010..0x2022) and the
 status record (0x2030) are in :mod:`appliances.cn_camera.params`; they are not mapped.
 
-:func:`profile` and :func:`object_dictionary` build the camera's whole dictionary, the one way
+:func:`object_dictionary` builds the camera's whole dictionary, the one way
 (appliances.common.cn_dictionary): for the CN itself, the panel's view of it and eplcell sdo/xdd.
 """
 from __future__ import annotations
 
 from appliances.cn_camera import params
-from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from appliances.common.cn_dictionary import cn_object_dictionary
 from epl.constants import NODE_CAMERA
 from epl.od import DataType as T, ObjectDictionary
 from epl.pdo_layout import CnPdoLayout, PdoVar
-from epl.profiles import NodeProfile
 
-#: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
+#: where the panel mirrors this CN's process data in the MN's dictionary (docs/DESIGN.md,
+#: "Process data")
 MN_BASE = 0x2100
 CONTROL_INDEX = 0x2000
 BALL_INDEX = 0x2001
@@ -64,11 +64,7 @@ LAYOUT = CnPdoLayout(
     extra=tuple(params.entries()))
 
 
-def profile() -> NodeProfile:
-    """The camera CN's whole profile: communication objects + process data + parameters."""
-    return cn_profile(LAYOUT)
-
-
 def object_dictionary() -> ObjectDictionary:
-    """A fresh camera dictionary with the default PDO mapping written (what the CN boots with)."""
+    """A fresh camera dictionary with the default PDO mapping written (what the CN boots with;
+    appliances.common.cn_dictionary)."""
     return cn_object_dictionary(LAYOUT)

@@ -125,7 +125,7 @@ class DriveNode:
         self._publish = publish_angles  # fn(t_ns, motor1_rad, motor2_rad, stamp_ns)
         self.stats = DriveNodeStats()
         self.v = od.values  # process image (cyclic path)
-        k = pd.keys()
+        k = pd.LAYOUT.keys()
         self._k_cmd = tuple((k[f"ControlWord{n}_U16"], k[f"ModesOfOperation{n}_I8"],
                              k[f"TargetPosition{n}_I32"]) for n in (1, 2))
         self._k_stamp = k["SensorStamp_U64"]

@@ -37,13 +37,13 @@ go to the plant while nothing moves; while moving: every drive cycle).
 """
 from __future__ import annotations
 
-from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from appliances.common.cn_dictionary import cn_object_dictionary
 from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
-from epl.profiles import NodeProfile
 
 NODE_ID = 2
-#: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
+#: where the panel mirrors this CN's process data in the MN's dictionary (docs/DESIGN.md,
+#: "Process data")
 MN_BASE = 0x2200
 
 CMD_AXIS = (0x2000, 0x2001)
@@ -115,19 +115,10 @@ LAYOUT = CnPdoLayout(
 )
 
 
-def profile() -> NodeProfile:
-    """The drive's whole profile (appliances.common.cn_dictionary)."""
-    return cn_profile(LAYOUT)
-
-
 def object_dictionary() -> ObjectDictionary:
-    """A fresh drive dictionary with the default PDO mapping written (what the CN boots with)."""
+    """A fresh drive dictionary with the default PDO mapping written (what the CN boots with;
+    appliances.common.cn_dictionary)."""
     return cn_object_dictionary(LAYOUT)
-
-
-def var_named(name: str) -> PdoVar:
-    """The PdoVar called `name` (KeyError with the known names if none)."""
-    return LAYOUT.var(name)
 
 
 class DriveMirror:
@@ -139,7 +130,7 @@ class DriveMirror:
 
     def __init__(self, od: object, mn_base: int = MN_BASE) -> None:
         self.values = od.values  # type: ignore[attr-defined]
-        k = lambda name: LAYOUT.mn_key(mn_base, var_named(name))  # noqa: E731
+        k = lambda name: LAYOUT.mn_key(mn_base, LAYOUT.var(name))  # noqa: E731
         self._cw = (k("ControlWord1_U16"), k("ControlWord2_U16"))
         self._mode = (k("ModesOfOperation1_I8"), k("ModesOfOperation2_I8"))
         self._target = (k("TargetPosition1_I32"), k("TargetPosition2_I32"))
@@ -182,8 +173,3 @@ class DriveMirror:
     @property
     def flags(self) -> int:
         return self.values[self._flags]
-
-
-def keys(mn_base: int | None = None) -> dict[str, tuple[int, int]]:
-    """name -> (index, sub): the CN's own (mn_base None) or the MN's mirror at mn_base."""
-    return LAYOUT.keys(mn_base)

@@ -226,7 +226,7 @@ class IoProgram:
                  comm_timeout_s: float = 0.1) -> None:
         self.od, self.chain, self.outputs = od, chain, outputs
         self.v = od.values  # type: ignore[attr-defined]  # process image (cyclic path)
-        self.k = pd.keys()
+        self.k = pd.LAYOUT.keys()
         self.stats = ProgramStats()
         self.comm_timeout_ns = int(comm_timeout_s * 1e9)
         self.path = 0

@@ -36,13 +36,13 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-from appliances.common.cn_dictionary import cn_object_dictionary, cn_profile
+from appliances.common.cn_dictionary import cn_object_dictionary
 from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
-from epl.profiles import NodeProfile
 
 NODE_ID = 3
-#: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
+#: where the panel mirrors this CN's process data in the MN's dictionary (docs/DESIGN.md,
+#: "Process data")
 MN_BASE = 0x2300
 
 OUTPUTS, PROGRAM, INPUTS, STATE, PARAMS = 0x2000, 0x2001, 0x2002, 0x2003, 0x2010
@@ -96,21 +96,7 @@ LAYOUT = CnPdoLayout(
 )
 
 
-def profile() -> NodeProfile:
-    """The I/O node's whole profile (appliances.common.cn_dictionary)."""
-    return cn_profile(LAYOUT)
-
-
 def object_dictionary() -> ObjectDictionary:
-    """A fresh I/O node dictionary with the default PDO mapping written (what the CN boots with)."""
+    """A fresh I/O node dictionary with the default PDO mapping written (what the CN boots with;
+    appliances.common.cn_dictionary)."""
     return cn_object_dictionary(LAYOUT)
-
-
-def var_named(name: str) -> PdoVar:
-    """The PdoVar called `name` (KeyError with the known names if none)."""
-    return LAYOUT.var(name)
-
-
-def keys(mn_base: int | None = None) -> dict[str, tuple[int, int]]:
-    """name -> (index, sub): the CN's own (mn_base None) or the MN's mirror at mn_base."""
-    return LAYOUT.keys(mn_base)

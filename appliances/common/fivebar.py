@@ -12,7 +12,9 @@ Angles are RADIANS, each motor angle measured counter-clockwise from +x at its o
 ξ (motor 1) and σ (motor 2) are the absolute directions of the two proximal links L1. The paper
 writes degrees; σ = 180° − θ − β there is σ = π − θ − β here.
 
-Equations (CELL.md §6, the paper's corrected): h1² = X² + Y², h2² = (D − X)² + Y²,
+Equations (the paper's, with its two misprints corrected: it prints 2·h1·L1 under θ and
+ξ = ω + θ, and forward kinematics of that result does not return to (X, Y)):
+h1² = X² + Y², h2² = (D − X)² + Y²,
 γ = acos(X / h1), β = acos((D − X) / h2), ω = acos((h1² + L1² − L2²) / (2·h1·L1)),
 θ = acos((h2² + L1² − L2²) / (2·h2·L1)), ξ = ω + γ, σ = π − θ − β.
 This is the "elbows out" working mode (each elbow on the outer side of its motor-TCP line) and

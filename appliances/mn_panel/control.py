@@ -1,7 +1,7 @@
 """The panel's control loop: ball position from the selected source -> IK -> drive targets.
 
-Runs in the MN's ``binding.on_process_data``, once per cycle, after the CNs' PRes data is in
-the mirror objects and before the PReqs are packed (paper III-A/III-D: the Power Panel picks
+Runs in the MN device's ``on_process_data`` hook (epl.device.MnAppHooks), once per cycle,
+after the CNs' PRes data is in the mirror objects and before the PReqs are packed (paper III-A/III-D: the Power Panel picks
 the source, converts to millimetres, solves the IK and sends both axis targets every cycle).
 
 Per cycle, as a precompiled plan (every key looked up by name once, at construction):

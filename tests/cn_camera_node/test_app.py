@@ -17,6 +17,7 @@ from appliances.cn_camera.tracker import TRACKER_LIMITS, Tracker, TrackerParams
 from epl.constants import SdoAbortCode as A
 from epl.od import DataType, encode_value
 from epl.pdo import RxPdo, TxPdo
+from appliances.common.cn_dictionary import cn_profile
 from epl.profiles import node_profile
 from epl.sdo.errors import SdoAbortError
 
@@ -189,7 +190,7 @@ def test_parameters_are_od_objects_with_the_filters_limits() -> None:
     from eplcell.appliance_profiles import appliance_profile
 
     whole = appliance_profile(1)
-    assert whole.entries == pd.profile().entries
+    assert whole.entries == cn_profile(pd.LAYOUT).entries
     assert whole.object_dictionary().variable(0x2015, 0).name == "LDSI_TNE_U8"
     assert 0x2015 not in node_profile(1).object_dictionary()
 
@@ -265,7 +266,7 @@ def test_inbox_overflow_is_counted_not_blocking(stream) -> None:
 def test_the_xdd_lists_the_camera_objects_with_their_limits() -> None:
     from epl.xdd import profile_xdd, read_object_list
 
-    objs = read_object_list(profile_xdd(pd.profile()))
+    objs = read_object_list(profile_xdd(cn_profile(pd.LAYOUT)))
     tne = objs[(P.LDSI_INDEX["TNE"], 0)]
     assert (tne.name, tne.low, tne.high, tne.default) == ("LDSI_TNE_U8", 0, 10,
                                                           PRESETS["medium"].TNE)

@@ -74,7 +74,7 @@ class Panel:
         self.v = od.values
         self.has_drive, self.has_io = drive, io
         self.d = dpd.DriveMirror(od) if drive else None
-        self.io = ipd.keys(ipd.MN_BASE) if io else {}
+        self.io = ipd.LAYOUT.keys(ipd.MN_BASE) if io else {}
         self.enable = True
         self.do_homing = True
         #: t (s since the motion started) -> target offset per axis, rad (None: hold)

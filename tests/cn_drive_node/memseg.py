@@ -13,7 +13,7 @@ from appliances.cn_io.node import IoNode
 from epl.device import CnDevice, MnAppHooks, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode
 from epl.constants import NMTState
-from epl.dll.mn import CnSpec, ManagingNode, MnConfig
+from epl.dll.mn import CnSpec, MnConfig
 from epl.transport.memory import MemoryHub
 from tests.cn_drive_node.harness import Panel, mn_dictionary
 

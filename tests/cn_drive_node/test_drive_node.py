@@ -28,9 +28,9 @@ def test_layout_sizes_and_names() -> None:
 
     od = pd.object_dictionary()
     assert RxPdo(od, 0).size == 22 and TxPdo(od, 0).size == 43
-    assert pd.var_named("SensorStamp_U64").data_type.name == "UNSIGNED64"
+    assert pd.LAYOUT.var("SensorStamp_U64").data_type.name == "UNSIGNED64"
     with pytest.raises(KeyError, match="known"):
-        pd.var_named("Nope_U8")
+        pd.LAYOUT.var("Nope_U8")
 
 
 def test_enable_sequence_and_homing_over_pdo() -> None:

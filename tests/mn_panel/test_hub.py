@@ -26,7 +26,7 @@ from appliances.mn_panel.objects import Source, cmd_key, status_key
 from epl.device import CnDevice, MnDevice
 from epl.clock import now_ns
 from epl.dll.cn import CnConfig, ControlledNode
-from epl.dll.mn import ManagingNode, MnConfig
+from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od, identity_from_od
 from epl.transport.memory import MemoryHub
 
@@ -138,8 +138,8 @@ def test_reset_ack_then_enable_sequence_homing_and_a_target_with_the_real_cns() 
         assert od.get(*status_key("TargetAxis1_I32")) == round(want[0] * UNITS_PER_RAD)
         # the stamp of the data used came back from the drive (SensorStampEcho_U64)
         echo = loop.values[app.peers["cn_drive"].layout.mn_key(
-            app.peers["cn_drive"].mn_base, dpd.var_named("SensorStampEcho_U64"))]
+            app.peers["cn_drive"].mn_base, dpd.LAYOUT.var("SensorStampEcho_U64"))]
         wait_for(lambda: loop.values[app.peers["cn_drive"].layout.mn_key(
-            app.peers["cn_drive"].mn_base, dpd.var_named("SensorStampEcho_U64"))]
+            app.peers["cn_drive"].mn_base, dpd.LAYOUT.var("SensorStampEcho_U64"))]
             == loop._good_stamp, 5, "the stamp echoed")
         assert echo in (0, loop._good_stamp) or echo < loop._good_stamp
