@@ -12,6 +12,7 @@ import click
 from appliances.common.node_cli import CnOptions, MnOptions, cn_options, mn_options
 from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig
+from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
 from epl.profiles import node_profile
 from epl.runtime.process import cn_specs_from_od, identity_from_od, run_cn, run_mn
@@ -28,9 +29,9 @@ def mn_cmd(**kwargs) -> None:
     opts = MnOptions.take(kwargs)
     opts.setup_process()
     od = node_profile("mn").object_dictionary()
-    opts.configure(od)
+    opts = opts.configure(od)
     device = MnDevice(opts.mn_transport(), cn_specs_from_od(od, opts.cns),
-                      MnConfig(cycle_us=opts.cycle_us), od)
+                      MnConfig(cycle_us=opts.cycle_us, boot_times=BootTimes.from_od(od)), od)
     run_mn(device, duration=opts.duration, status_file=opts.status_file, control=opts.control)
 
 
@@ -41,8 +42,19 @@ def cn_cmd(**kwargs) -> None:
     opts = CnOptions.take(kwargs)
     opts.setup_process()
     node_id = opts.node_id
+    layout = None
     try:
         profile = node_profile(node_id)
+        from eplcell.appliance_profiles import APPLIANCE_OF
+
+        app = APPLIANCE_OF.get(profile.name)
+        if app is not None and app != "mn_panel":
+            # the appliance's process data (objects and default mapping), no application:
+            # what a configuration tool (a CDC's DCF) finds on that node
+            import importlib
+
+            layout = importlib.import_module(f"appliances.{app}.process_data").LAYOUT
+            profile = layout.cn_profile(profile)
     except KeyError:  # a CN the cell does not know: the standard communication objects only
         from epl.profiles import IDENTITIES, NodeProfile, cn_communication
 
@@ -50,6 +62,8 @@ def cn_cmd(**kwargs) -> None:
         profile = NodeProfile(f"cn{node_id}", node_id, ident,
                               tuple(cn_communication(node_id, ident)))
     od = profile.object_dictionary()
+    if layout is not None:
+        layout.configure_cn(od)
     opts.configure(od)
     cfg = CnConfig(node_id, cycle_us=opts.cycle_us, identity=identity_from_od(od))
     run_cn(CnDevice(opts.cn_transport(), cfg, od), duration=opts.duration,

@@ -110,21 +110,64 @@ class NodeOptions:
             raise click.UsageError(str(exc)) from None
 
 
+class CnList(tuple):
+    """The MN's CN node IDs (a tuple of ints), with the foreign devices among them:
+    ``foreign[n]`` is the (vendor, product) to expect of node n, None for any identity."""
+
+    foreign: dict[int, tuple[int, int] | None]
+
+    def __new__(cls, nodes: tuple[int, ...],
+                foreign: dict[int, tuple[int, int] | None] | None = None) -> "CnList":
+        self = super().__new__(cls, nodes)
+        self.foreign = dict(foreign or {})
+        return self
+
+
+def parse_cns(text: str) -> CnList:
+    """`1,2,3,110=any,5=0x12:0x34`: CN node IDs; N=any (a foreign device, identity not
+    checked) or N=VENDOR:PRODUCT (a foreign device with that identity)."""
+    nodes: list[int] = []
+    foreign: dict[int, tuple[int, int] | None] = {}
+    for item in (t.strip() for t in text.split(",") if t.strip()):
+        node_s, eq, ident = item.partition("=")
+        try:
+            node = int(node_s, 0)
+            if eq:
+                if ident == "any":
+                    foreign[node] = None
+                else:
+                    vendor, product = ident.split(":")
+                    foreign[node] = (int(vendor, 0), int(product, 0))
+        except ValueError:
+            raise click.BadParameter(f"{item!r}: give N, N=any or N=VENDOR:PRODUCT",
+                                     param_hint="--cns") from None
+        nodes.append(node)
+    if not nodes or any(not 1 <= n <= 239 for n in nodes) or len(set(nodes)) != len(nodes):
+        raise click.BadParameter(f"{text!r}: distinct CN node IDs 1..239", param_hint="--cns")
+    return CnList(tuple(nodes), foreign)
+
+
 _MN_OPTIONS = [
     node_options,
     click.option("--cns", default="1,2,3", show_default=True,
-                 callback=_node_ids("1,2,3", cns_only=True), help="node IDs of the CNs"),
+                 callback=lambda ctx, param, text: parse_cns(text),
+                 help="node IDs of the CNs; N=any (no identity check) or N=VENDOR:PRODUCT "
+                      "for a foreign device"),
     click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
                  help="override 0x1F92 for every CN"),
     click.option("--loss-threshold", type=click.IntRange(0, 10_000), default=None,
                  help="override 0x1C09 for every CN (DS 301 default: 15)"),
     click.option("--control", type=click.Path(dir_okay=False), default=None,
                  help="UNIX socket for `eplcell sdo` and friends"),
+    click.option("--cdc", type=click.Path(dir_okay=False, exists=True), default=None,
+                 help="boot from this CDC (mnobd.cdc): its CNs, cycle, PRes timeouts and each "
+                      "CN's DCF"),
 ]
 
 
 def mn_options(fn: Callable) -> Callable:
-    """The node options + the MN's: --cns, --pres-timeout-us, --loss-threshold, --control."""
+    """The node options + the MN's: --cns, --pres-timeout-us, --loss-threshold, --control,
+    --cdc."""
     return _decorate(fn, _MN_OPTIONS)
 
 
@@ -132,20 +175,44 @@ def mn_options(fn: Callable) -> Callable:
 class MnOptions(NodeOptions):
     """The MN's options (:func:`mn_options`)."""
 
-    cns: tuple[int, ...]
+    cns: CnList
     pres_timeout_us: int | None
     loss_threshold: int | None
     control: str | None
+    cdc: str | None
 
-    def configure(self, od: ObjectDictionary) -> None:
-        """Write the options into the MN's dictionary: the cycle, and per CN the PRes timeout
-        (0x1F92) and the loss threshold (0x1C09) where given."""
+    def configure(self, od: ObjectDictionary, *, keep_pdo: bool = False) -> "MnOptions":
+        """Write the options into the MN's dictionary: the cycle, what to expect of foreign
+        CNs (0x1F84..0x1F88; not mandatory), the CDC's configuration when one is given
+        (``keep_pdo``: the MN keeps its own PDO channels, as the panel does), and per CN the
+        PRes timeout (0x1F92) and the loss threshold (0x1C09) where given. Returns the
+        options in effect (a CDC brings its CN list and its cycle)."""
+        opts = self
         od.set(0x1006, 0, self.cycle_us)
-        for n in self.cns:
+        for n, ident in self.cns.foreign.items():
+            vendor, product = ident if ident else (0, 0)
+            for index, v in ((0x1F84, 0), (0x1F85, vendor), (0x1F86, product), (0x1F87, 0),
+                             (0x1F88, 0)):
+                od.set(index, n, v)
+            od.set(0x1F81, n, int(od.get(0x1F81, n)) & ~0x08 | 0x8000_0007)
+        if self.cdc:
+            from epl.cdc import CdcError, load_into_mn
+
+            try:
+                nodes = load_into_mn(od, self.cdc, keep_pdo=keep_pdo)
+            except (CdcError, OSError) as exc:
+                raise click.ClickException(f"--cdc: {exc}") from None
+            if keep_pdo and set(nodes) != set(self.cns):
+                raise click.UsageError(f"--cdc assigns CNs {','.join(map(str, nodes))}: give "
+                                       "the same in --cns")
+            opts = dataclasses.replace(self, cns=CnList(tuple(nodes), self.cns.foreign),
+                                       cycle_us=int(od.get(0x1006)))
+        for n in opts.cns:
             if self.pres_timeout_us is not None:
                 od.set(0x1F92, n, self.pres_timeout_us * 1000)
             if self.loss_threshold is not None:
                 od.set(0x1C09, n, self.loss_threshold)
+        return opts
 
     def mn_transport(self) -> Transport:
         return self.transport(240, (240, *self.cns))

@@ -13,6 +13,7 @@ from appliances.common.node_cli import MnOptions, mn_options
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.objects import Source
 from epl.device import MnDevice
+from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od, run_mn
 
@@ -56,7 +57,7 @@ def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hm
     except (ValueError, KeyError) as exc:
         raise click.UsageError(str(exc))
     od = app.build_od(opts.cycle_us)
-    opts.configure(od)
+    opts = opts.configure(od, keep_pdo=True)
     try:
         app.start_modbus()
     except OSError as exc:
@@ -73,7 +74,8 @@ def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hm
     app.start_status(opts.status_file)
     try:
         device = MnDevice(app.wrap_transport(t), cn_specs_from_od(od, opts.cns),
-                          MnConfig(cycle_us=opts.cycle_us, pres_spin_us=pres_spin_us), od)
+                          MnConfig(cycle_us=opts.cycle_us, pres_spin_us=pres_spin_us,
+                                   boot_times=BootTimes.from_od(od)), od)
         app.attach(device)
         run_mn(device, duration=opts.duration, status_file=opts.status_file,
                control=opts.control)
