@@ -21,7 +21,7 @@ PRes (I/O -> MN, TPDO), 17 octets::
     0x2003/2 OutputsActual2_U8    bit 0 = light as powered
     0x2003/3 PathActive_U8        the path the sequencer runs now (0 while off / comm lost)
     0x2003/4 PathSpeedActive_U8   its speed
-    0x2003/5 RelayState_U8        safety.RelayState: 0 STOPPED, 1 AWAIT_RESET, 2 RUN
+    0x2003/5 RelayState_U8        RelayState: 0 STOPPED, 1 AWAIT_RESET, 2 RUN
     0x2003/6 SafetyTrips_U16      relay trips since power-up
     0x2003/7 IoFlags_U8           bit 0 comm timeout (outputs in their safe state), bit 1
                                   buttons stale (E-stop wiring read as open), bit 2 a PReq
@@ -34,11 +34,15 @@ sent to the plant on every change and at least this often).
 """
 from __future__ import annotations
 
-from epl.od import Access, DataType as T, Var, record
+from enum import IntEnum
+
+from appliances.common.cn_dictionary import cn_object_dictionary
+from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
 
 NODE_ID = 3
-#: where the panel mirrors this CN's process data in the MN's dictionary (APPS.md)
+#: where the panel mirrors this CN's process data in the MN's dictionary (docs/DESIGN.md,
+#: "Process data")
 MN_BASE = 0x2300
 
 OUTPUTS, PROGRAM, INPUTS, STATE, PARAMS = 0x2000, 0x2001, 0x2002, 0x2003, 0x2010
@@ -47,6 +51,16 @@ OUTPUTS, PROGRAM, INPUTS, STATE, PARAMS = 0x2000, 0x2001, 0x2002, 0x2003, 0x2010
 PATH_NAMES: dict[int, str] = {1: "loop", 2: "line_x", 3: "line_y"}
 #: PathSpeed_U8 values -> paths.Speed values
 SPEED_NAMES: dict[int, str] = {0: "low", 1: "medium", 2: "high"}
+
+
+
+class RelayState(IntEnum):
+    """RelayState_U8: the safety relay's state (safety.py), as the panel reads it."""
+
+    STOPPED = 0  # an E-stop is pressed: enabling contacts open
+    AWAIT_RESET = 1  # both E-stops released, contacts still open until a reset edge
+    RUN = 2  # contacts closed: STO supply and valve supply live
+
 
 HMI_RESET_BIT = 1 << 0
 FLAG_COMM_TIMEOUT = 1 << 0
@@ -82,11 +96,7 @@ LAYOUT = CnPdoLayout(
 )
 
 
-def var_named(name: str) -> PdoVar:
-    """The PdoVar called `name` (KeyError with the known names if none)."""
-    return LAYOUT.var(name)
-
-
-def keys(mn_base: int | None = None) -> dict[str, tuple[int, int]]:
-    """name -> (index, sub): the CN's own (mn_base None) or the MN's mirror at mn_base."""
-    return LAYOUT.keys(mn_base)
+def object_dictionary() -> ObjectDictionary:
+    """A fresh I/O node dictionary with the default PDO mapping written (what the CN boots with;
+    appliances.common.cn_dictionary)."""
+    return cn_object_dictionary(LAYOUT)

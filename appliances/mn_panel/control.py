@@ -1,7 +1,7 @@
 """The panel's control loop: ball position from the selected source -> IK -> drive targets.
 
-Runs in the MN's ``binding.on_process_data``, once per cycle, after the CNs' PRes data is in
-the mirror objects and before the PReqs are packed (paper III-A/III-D: the Power Panel picks
+Runs in the MN device's ``on_process_data`` hook (epl.device.MnAppHooks), once per cycle,
+after the CNs' PRes data is in the mirror objects and before the PReqs are packed (paper III-A/III-D: the Power Panel picks
 the source, converts to millimetres, solves the IK and sends both axis targets every cycle).
 
 Per cycle, as a precompiled plan (every key looked up by name once, at construction):
@@ -29,8 +29,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol
 
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.cn_drive.process_data import to_units
 from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
+from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.drive_master import AxisMaster
 from appliances.mn_panel.kinematics import Kinematics
@@ -45,7 +46,7 @@ RESET_PULSE_CYCLES = 20
 #: camera module constants giving the pixel fixed point: pixels per LSB, or LSBs per pixel
 PX_PER_LSB_NAMES = ("PX_PER_UNIT",)
 LSB_PER_PX_NAMES = ("BALL_SCALE",)
-_OK = 1  # appliances.common.modbus_map.BlobStatus.OK
+_OK = int(BlobStatus.OK)  # an int: compared every cycle
 _I32 = (-0x8000_0000, 0x7FFF_FFFF)
 
 
@@ -208,8 +209,7 @@ class PanelLoop:
                 self.last_error_text = str(exc)
                 v[ks["OutOfWorkspace_U32"]] = cn.out_of_workspace & 0xFFFF_FFFF
             else:
-                self._good = (_clip_i32(round(xi * UNITS_PER_RAD)),
-                              _clip_i32(round(sigma * UNITS_PER_RAD)))
+                self._good = (to_units(xi), to_units(sigma))
                 self._good_stamp = stamp
                 cn.samples_used += 1
                 v[ks["TargetX_I32"]] = _clip_i32(round(x * 1000.0))

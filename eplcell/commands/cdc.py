@@ -12,6 +12,7 @@ import importlib
 
 import click
 
+from appliances.common import node_cli
 from epl import cdc as cdcmod
 from epl.profiles import CELL_LOSS_THRESHOLD, CELL_PRES_TIMEOUT_NS, IDENTITIES, node_profile
 from eplcell.appliance_profiles import APPLIANCE_OF
@@ -53,23 +54,11 @@ def cell_cns(foreign: dict[int, tuple[int, int] | None] | None = None,
 
 
 def parse_cns(text: str) -> dict[int, tuple[int, int] | None]:
-    """`110,1=any,5=0x12:0x34`: foreign CNs, each with the identity to expect (any: none)."""
-    out: dict[int, tuple[int, int] | None] = {}
-    for item in (t.strip() for t in text.split(",") if t.strip()):
-        node_s, _, ident = item.partition("=")
-        try:
-            node = int(node_s, 0)
-            if not ident or ident == "any":
-                out[node] = None
-            else:
-                vendor, product = ident.split(":")
-                out[node] = (int(vendor, 0), int(product, 0))
-        except ValueError:
-            raise click.BadParameter(f"{item!r}: give N, N=any or N=VENDOR:PRODUCT",
-                                     param_hint="--cns") from None
-        if not 1 <= node <= 239:
-            raise click.BadParameter(f"{item!r}: a CN node ID is 1..239", param_hint="--cns")
-    return out
+    """`110,1=any,5=0x12:0x34`: foreign CNs, each with the identity to expect (None: any)."""
+    if not text.strip():
+        return {}
+    cns = node_cli.parse_cns(text)
+    return {n: cns.foreign.get(n) for n in cns}
 
 
 @click.command("cdc")
