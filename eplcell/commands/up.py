@@ -94,6 +94,16 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
             click.echo(f"eplcell: {why_not}: using POWERLINK/UDP on loopback", err=True)
     elif transport == "raw" and why_not is not None:
         raise click.UsageError(f"--transport raw: {why_not}")
+    if cycle_us is None and cdc:
+        # the CDC's NMT_CycleLen_U32 for every node (the MN takes it from there anyway)
+        from epl.cdc import Cdc, CdcError
+
+        try:
+            with open(cdc, "rb") as f:
+                raw = Cdc.parse(f.read()).value(0x1006, 0)
+        except (CdcError, OSError) as exc:
+            raise click.BadParameter(str(exc), param_hint="--cdc") from None
+        cycle_us = int.from_bytes(raw, "little") if raw else None
     if cycle_us is None:
         cycle_us = default_cycle_us(names)
         if cycle_us != SPEC_CYCLE_US:

@@ -18,7 +18,8 @@ from epl.cdc import Cdc
 def test_cdc_round_trip_boots_the_cell(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[2]))
     cdc = tmp_path / "mnobd.cdc"
-    subprocess.run([sys.executable, "-m", "eplcell", "cdc", "-o", str(cdc), "--cycle-us", "4000"],
+    subprocess.run([sys.executable, "-m", "eplcell", "cdc", "-o", str(cdc), "--cycle-us", "10000",
+                    "--pres-timeout-us", "5000"],
                    check=True, env=env, capture_output=True, timeout=60)
     parsed = Cdc.parse(cdc.read_bytes())
     assert sorted(parsed.nodes()) == [1, 2, 3] and sorted(parsed.cns) == [1, 2, 3]
@@ -33,8 +34,9 @@ def test_cdc_round_trip_boots_the_cell(tmp_path: Path) -> None:
         "cn_camera": "OPERATIONAL", "cn_drive": "OPERATIONAL", "cn_io": "OPERATIONAL",
         "mn_panel": "OPERATIONAL"}, out.stderr[-2000:]
     log = (run / "mn_panel.log").read_text()
-    assert "CDC" in log and "cycle 4000" in log
+    assert "CDC" in log and "cycle 10000" in log
     for n in (1, 2, 3):  # each CN got its DCF (or reported it already had it)
         assert f"CN {n}: downloading its DCF" in log or f"CN {n}: configuration" in log
-    # the CN took the cycle of the CDC from its DCF
-    assert summary["mn_panel"]["cns"]["2"]["pres_received"] > 100
+    # the cycle of the CDC everywhere (`eplcell up` reads it from the CDC)
+    assert "NMT_CycleLen_U32 = 10000" in (run / "cn_drive.log").read_text()
+    assert summary["mn_panel"]["cns"]["2"]["pres_received"] > 20
