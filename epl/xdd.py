@@ -18,7 +18,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 from epl.od import Access, DataType, Entry, ObjectDictionary, ObjectType, Value, Var
-from epl.profiles import CELL_FEATURES, FeatureFlag, DeviceIdentity, NodeProfile
+from epl.profiles import CELL_FEATURES, MAPPING_ENTRIES, DeviceIdentity, NodeProfile
 
 NS = "http://www.ethernet-powerlink.org"
 XSI = "http://www.w3.org/2001/XMLSchema-instance"
@@ -179,7 +179,6 @@ def to_xdd(od: ObjectDictionary, info: XddInfo, *, actual: bool = False,
         _object(objects, e, od if actual else None)
     ET.SubElement(body, "TransportLayers")
     nm = ET.SubElement(body, "NetworkManagement")
-    f = FeatureFlag(info.features)
     ET.SubElement(nm, "GeneralFeatures", {
         "DLLFeatureMN": _bool(info.is_mn),
         "NMTBootTimeNotActive": "9000000",
@@ -193,13 +192,22 @@ def to_xdd(od: ObjectDictionary, info: XddInfo, *, actual: bool = False,
         "SDOCmdReadAllByIndex": "false", "SDOCmdWriteAllByIndex": "false",
         "SDOCmdReadByName": "false", "SDOCmdWriteByName": "false",
         "SDOCmdReadMultParam": "false", "SDOCmdWriteMultParam": "false",
-        "NMTExtNmtCmds": _bool(FeatureFlag.EXTENDED_NMT_STATE_COMMANDS in f),
-        "PDODynamicMapping": _bool(FeatureFlag.DYNAMIC_PDO_MAPPING in f),
+        # DS 311 has no attribute for dynamic mapping or the extended NMT commands: 0x1F82
+        # (NMT_FeatureFlags_U32) in the object list says it; here the channel capacities
+        "NMTNodeIDByHW": "true",
+        "PDORPDOChannels": str(len(_channels(od, 0x1400))),
+        "PDORPDOChannelObjects": str(MAPPING_ENTRIES),
+        "PDOTPDOChannelObjects": str(MAPPING_ENTRIES),
+        "PDOSelfReceipt": "false",
     })
     if info.is_mn:
-        ET.SubElement(nm, "MNFeatures", {"DLLMNFeatureMultiplex": "false",
-                                         "DLLMNPResChaining": "false",
-                                         "NMTSimpleBoot": "true"})
+        # the MN's timing attributes (DS 311 requires them), 0 as openPOWERLINK's MN gives them
+        ET.SubElement(nm, "MNFeatures", {
+            "DLLMNFeatureMultiplex": "false", "DLLMNPResChaining": "false",
+            "NMTSimpleBoot": "false", "NMTMNSoC2PReq": "0", "NMTMNPRes2PReq": "0",
+            "NMTMNPRes2PRes": "0", "NMTMNPResTx2SoA": "0", "NMTMNPResRx2SoA": "0",
+            "NMTMNSoA2ASndTx": "0", "NMTMNASnd2SoC": "0", "NMTNetTime": "true",
+            "NMTRelativeTime": "true", "PDOTPDOChannels": str(len(_channels(od, 0x1800)))})
     else:
         ET.SubElement(nm, "CNFeatures", {"DLLCNFeatureMultiplex": "false",
                                          "DLLCNPResChaining": "false",
@@ -271,3 +279,8 @@ def _xdd_object(index: int, sub: int, el: ET.Element) -> XddObject:
     return XddObject(index, sub, el.get("name", ""), int(el.get("objectType", "0")), t,
                      el.get("accessType"), el.get("PDOmapping"), val("defaultValue"),
                      val("actualValue"), val("lowLimit"), val("highLimit"))
+
+
+def _channels(od: ObjectDictionary, comm_base: int) -> list[int]:
+    """The PDO communication records (0x1400.. RPDO, 0x1800.. TPDO) the dictionary has."""
+    return [i for i in range(comm_base, comm_base + 0x100) if i in od]
