@@ -152,6 +152,16 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
                     click.echo(f"eplcell: the HMI listens in namespace {pan.netns}: e.g. "
                                f"ip netns exec {pan.netns} chromium --no-sandbox {url}, or "
                                "forward it, see docs/hmi.md", err=True)
+            for n in opts.foreign_nodes():  # where the user's own device goes
+                if cell.segment is not None:
+                    h = cell.segment.host(n)
+                    click.echo(f"eplcell: foreign CN {n}: namespace {h.netns}, interface "
+                               f"epl0 (e.g. ip netns exec {h.netns} unshare -m sh -c 'mount -t "
+                               "tmpfs tmpfs /dev/shm && demo_cn_console -n "
+                               f"{n} -d epl0', see docs/interop.md)", err=True)
+                else:
+                    click.echo(f"eplcell: foreign CN {n}: POWERLINK/UDP at 127.0.1.{n}:3819",
+                               err=True)
             end = time.monotonic() + duration if duration else None
             last_line = 0.0
             try:
