@@ -3,7 +3,9 @@
 The cycle engine (:mod:`epl.dll.mn`) moves frames; this module decides what the MN asks of each
 CN while it boots. The engine calls it at fixed points only: :meth:`BootUp.step` once per cycle
 after the asynchronous phase, :meth:`BootUp.on_ident` / :meth:`BootUp.on_status` for each
-IdentResponse / StatusResponse from a CN, :meth:`BootUp.lost` when the DLL drops a CN.
+IdentResponse / StatusResponse from a CN, :meth:`BootUp.lost` when the DLL drops a CN, and
+:meth:`BootUp.status_request` / :meth:`BootUp.er` when it schedules a StatusRequest (the error
+signalling of DS 301 §6.5 starts when a CN is identified: :class:`ErrSig`).
 
 Each CN goes through the steps of :class:`Step`; every step that waits for the CN has its
 NMT_BootTime_REC (0x1F89) timeout and one way out when it expires: NMTResetNode and start over
@@ -115,6 +117,21 @@ BOOT_TIME_FIELDS = ("wait_not_active_us", "timeout_preop1_us", "wait_preop1_us",
                     "configuration_timeout_us", "start_cn_timeout_us")
 
 
+class ErrSig(Enum):
+    """The MN's side of a CN's error-signalling initialisation (DS 301 §6.5): StatusRequests
+    with ER = 1 until EC = 1 came on a second request, then ER = 0 until EC = 0 (as
+    openPOWERLINK's MN runs it); EC = 1 once initialised means the CN was reset."""
+
+    WAIT_EC1 = auto()
+    WAIT_EC0 = auto()
+    READY = auto()
+
+
+#: StatusRequests with ER = 0 answered EC = 1 before the initialisation starts over (a CN
+#: reset meanwhile waits for ER = 1); openPOWERLINK's ERRSIG_WAIT_EC0_TIMEOUT_CNT
+ERRSIG_WAIT_EC0_REQUESTS = 10
+
+
 @dataclass
 class CnBootState:
     """The boot-up of one CN: its step, since when, and the attempt it belongs to."""
@@ -127,6 +144,12 @@ class CnBootState:
     mismatch: tuple | None = None  # the last identity mismatch logged
     resets: int = 0
     timeouts: dict[str, int] = field(default_factory=dict)  # step name -> expiries
+    errsig: ErrSig = ErrSig.READY
+    er: bool = False  # the ER flag of this CN's next StatusRequest
+    errsig_requests: int = 0
+    #: a StatusRequest is due for the error signalling; not before this cycle count
+    status_due: bool = False
+    status_not_before: int = 0
 
 
 class BootUp:
@@ -226,6 +249,7 @@ class BootUp:
         view.ident = ident
         view.loss_pres.count = 0
         rec.reached = _RANK.get(state, -1) if state is not None else -1
+        self._start_error_signalling(rec)
         log.info("CN %d identified (%s, state %s)", view.spec.node_id, ident.host_name or "?",
                  view.state.name)
         configure = self.mn.hooks.configure
@@ -259,10 +283,52 @@ class BootUp:
             self._event(spec.node_id, "identity mismatch")
         return False
 
+    # -- error signalling (DS 301 §6.5) ----------------------------------------------------------
+    def _start_error_signalling(self, rec: CnBootState) -> None:
+        rec.errsig, rec.er, rec.errsig_requests, rec.status_due = ErrSig.WAIT_EC1, True, 0, True
+
+    def _error_signalling(self, view: "CnView", rec: CnBootState, ec: bool) -> None:
+        """One StatusResponse's EC, as openPOWERLINK's MN takes it."""
+        if rec.errsig == ErrSig.WAIT_EC1:
+            rec.status_due = True
+            if ec and rec.errsig_requests > 0:  # EC = 1 on a second ER = 1 at least
+                rec.errsig, rec.er, rec.errsig_requests = ErrSig.WAIT_EC0, False, 0
+            else:
+                rec.errsig_requests += 1
+        elif rec.errsig == ErrSig.WAIT_EC0:
+            if not ec:
+                rec.errsig, rec.status_due = ErrSig.READY, False
+                log.info("CN %d: error signalling initialised", view.spec.node_id)
+            elif rec.errsig_requests > ERRSIG_WAIT_EC0_REQUESTS:
+                self._start_error_signalling(rec)
+            else:
+                rec.errsig_requests += 1
+                rec.status_due = True
+        elif ec:  # READY, and EC = 1: the CN was reset since; initialise again
+            log.info("CN %d: EC = 1, it was reset; error signalling starts over",
+                     view.spec.node_id)
+            self._start_error_signalling(rec)
+
+    def status_request(self, cycle: int) -> tuple[int, bool] | None:
+        """A CN whose error signalling wants a StatusRequest now, and its ER flag (the MN's
+        scheduler asks once per cycle; each CN at most every other cycle)."""
+        for node, rec in self.cn.items():
+            if rec.status_due and cycle >= rec.status_not_before and rec.step != Step.RESET:
+                rec.status_due = False
+                rec.status_not_before = cycle + 2
+                return node, rec.er
+        return None
+
+    def er(self, node: int) -> bool:
+        """The ER flag of a StatusRequest to ``node``."""
+        rec = self.cn.get(node)
+        return rec.er if rec is not None else False
+
     def on_status(self, view: "CnView", frame: fr.StatusResponse) -> None:
         rec = self.cn[view.spec.node_id]
         if rec.step == Step.RESET:
             return  # what it says may predate the reset; it identifies itself again
+        self._error_signalling(view, rec, frame.ec)
         view.state = NMTState(frame.nmt_status) if frame.nmt_status in _STATES else view.state
         view.rs = frame.rs
 

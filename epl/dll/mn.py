@@ -268,7 +268,8 @@ class ManagingNode:
         svc, target = self._schedule()
         st = int(self.nmt.state)
         soa = fr.SoA(src=self.node_id, nmt_status=st, requested_service_id=svc,
-                     requested_service_target=target)
+                     requested_service_target=target,
+                     er=svc == RequestedServiceId.STATUS_REQUEST and self.boot.er(target))
         self.t.send(fr.encode(soa), Group.SOA)
         if target == self.node_id:
             frame = self.asnd_queue.popleft()
@@ -311,6 +312,9 @@ class ManagingNode:
             if v.boot != CnBoot.UNIDENTIFIED and (v.rs > 0 or node in self._sdo_invites):
                 v.rs = 0
                 return RequestedServiceId.UNSPECIFIED_INVITE, node
+        due = self.boot.status_request(self.counters.cycles)  # error signalling (epl.boot)
+        if due is not None:
+            return RequestedServiceId.STATUS_REQUEST, due[0]
         for _ in range(len(self._invite_rr)):
             node = self._invite_rr[0]
             self._invite_rr.rotate(-1)

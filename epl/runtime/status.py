@@ -74,6 +74,7 @@ def mn_snapshot(mn: ManagingNode) -> dict:
                     "pres_missed": v.pres_missed, "lost": v.lost_count,
                     "boot_step": mn.boot.cn[n].step.name, "boot_attempt": mn.boot.cn[n].attempt,
                     "boot_timeouts": dict(mn.boot.cn[n].timeouts),
+                    "error_signalling": mn.boot.cn[n].errsig.name,
                     "loss_pres_cumulative": v.loss_pres.cumulative,
                     "pres_latency_us": mn.pres_latency_ns[n].summary()}
                 for n, v in mn.cns.items()},

@@ -88,3 +88,23 @@ def test_boot_ends_operational_under_faults(action: FaultAction, seed: int) -> N
         cell.wait_operational(4)
         cell.hub.remove_fault(fault)
         assert cell.wait_operational(30), cell.describe()
+
+
+@pytest.mark.timeout(60)
+def test_error_signalling_is_initialised_with_every_cn() -> None:
+    """The MN's side of DS 301 §6.5: StatusRequests with ER = 1, then ER = 0, until each CN
+    answers EC = 0; a CN reset later says EC = 1 again and the MN starts over with it."""
+    with BootCell() as cell:
+        assert cell.wait_operational(20), cell.describe()
+        boot = cell.mn.mn.boot
+        end = time.monotonic() + 10
+        while time.monotonic() < end and any(r.errsig.name != "READY" for r in boot.cn.values()):
+            time.sleep(0.02)
+        assert [r.errsig.name for r in boot.cn.values()] == ["READY"] * 3
+        assert not any(d.cn.status.ec for d in cell.cns.values())
+        boot.reset(cell.mn.mn.cns[3], "test")  # reset: EC = 1, initialised again
+        assert cell.wait_operational(20), cell.describe()
+        end = time.monotonic() + 10
+        while time.monotonic() < end and boot.cn[3].errsig.name != "READY":
+            time.sleep(0.02)
+        assert boot.cn[3].errsig.name == "READY" and not cell.cns[3].cn.status.ec
