@@ -99,7 +99,7 @@ class BootTimes:
     start_cn_timeout_us: int = 2_000_000  # /9 MNStartCNTimeout_U32
 
     @classmethod
-    def from_od(cls, od) -> "BootTimes":
+    def from_od(cls, od) -> BootTimes:
         """From the MN's 0x1F89 (missing sub-entries keep their default)."""
         vals = {}
         for sub, name in enumerate(BOOT_TIME_FIELDS, 1):
@@ -155,7 +155,7 @@ class CnBootState:
 class BootUp:
     """The boot-up of every CN of one MN."""
 
-    def __init__(self, mn: "ManagingNode", times: BootTimes | None = None) -> None:
+    def __init__(self, mn: ManagingNode, times: BootTimes | None = None) -> None:
         self.mn = mn
         self.times = times or BootTimes()
         self.cn: dict[int, CnBootState] = {n: CnBootState() for n in mn.cns}
@@ -166,13 +166,13 @@ class BootUp:
         self.reset_guard_ns = max(3 * cyc, 20_000_000)
 
     # -- helpers ------------------------------------------------------------------------------
-    def _enter(self, view: "CnView", step: Step, now: int | None = None) -> None:
+    def _enter(self, view: CnView, step: Step, now: int | None = None) -> None:
         rec = self.cn[view.spec.node_id]
         rec.step = step
         rec.since_ns = rec.sent_ns = mono_ns() if now is None else now
         view.boot = _COARSE[step]
 
-    def _command(self, view: "CnView", command: NMTCommandId, now: int) -> None:
+    def _command(self, view: CnView, command: NMTCommandId, now: int) -> None:
         self.mn.send_nmt_command(view.spec.node_id, command)
         view.commanded = command
         self.cn[view.spec.node_id].sent_ns = now
@@ -181,7 +181,7 @@ class BootUp:
         for fn in self.mn.hooks.on_cn_event:
             fn(node, what)
 
-    def reset(self, view: "CnView", reason: str, *, event: str = "reset") -> None:
+    def reset(self, view: CnView, reason: str, *, event: str = "reset") -> None:
         """NMTResetNode, and boot the CN again from the start (a new attempt)."""
         node = view.spec.node_id
         rec = self.cn[node]
@@ -200,14 +200,14 @@ class BootUp:
         view.commanded = None
         self._event(node, f"{event}: {reason}")
 
-    def lost(self, view: "CnView", reason: str) -> None:
+    def lost(self, view: CnView, reason: str) -> None:
         """The DLL dropped the CN (loss of PRes): reset it and boot it again."""
         log.warning("CN %d lost: %s; resetting it and booting it again", view.spec.node_id,
                     reason)
         view.lost_count += 1
         self.reset(view, reason, event="lost")
 
-    def _timed_out(self, view: "CnView", rec: CnBootState, what: str) -> None:
+    def _timed_out(self, view: CnView, rec: CnBootState, what: str) -> None:
         rec.timeouts[rec.step.name] = rec.timeouts.get(rec.step.name, 0) + 1
         self.reset(view, what)
 
@@ -220,7 +220,7 @@ class BootUp:
                 rec.sent_ns = mono_ns()
 
     # -- frames from a CN ---------------------------------------------------------------------
-    def on_ident(self, view: "CnView", ident: fr.IdentResponse) -> None:
+    def on_ident(self, view: CnView, ident: fr.IdentResponse) -> None:
         state = NMTState(ident.nmt_status) if ident.nmt_status in _STATES else None
         if state is not None:
             view.state = state
@@ -260,7 +260,7 @@ class BootUp:
         view.config_future = fut
         self._enter(view, Step.CONFIGURE, now)
 
-    def _identity_ok(self, view: "CnView", ident: fr.IdentResponse, rec: CnBootState) -> bool:
+    def _identity_ok(self, view: CnView, ident: fr.IdentResponse, rec: CnBootState) -> bool:
         spec = view.spec
         wrong = tuple((name, obj, want, got) for name, obj, want, got in (
             ("DeviceType", "0x1F84", spec.device_type, ident.device_type),
@@ -287,7 +287,7 @@ class BootUp:
     def _start_error_signalling(self, rec: CnBootState) -> None:
         rec.errsig, rec.er, rec.errsig_requests, rec.status_due = ErrSig.WAIT_EC1, True, 0, True
 
-    def _error_signalling(self, view: "CnView", rec: CnBootState, ec: bool) -> None:
+    def _error_signalling(self, view: CnView, rec: CnBootState, ec: bool) -> None:
         """One StatusResponse's EC, as openPOWERLINK's MN takes it."""
         if rec.errsig == ErrSig.WAIT_EC1:
             rec.status_due = True
@@ -324,7 +324,7 @@ class BootUp:
         rec = self.cn.get(node)
         return rec.er if rec is not None else False
 
-    def on_status(self, view: "CnView", frame: fr.StatusResponse) -> None:
+    def on_status(self, view: CnView, frame: fr.StatusResponse) -> None:
         rec = self.cn[view.spec.node_id]
         if rec.step == Step.RESET:
             return  # what it says may predate the reset; it identifies itself again
@@ -333,7 +333,7 @@ class BootUp:
         view.rs = frame.rs
 
     # -- once per cycle -----------------------------------------------------------------------
-    def _configured(self, view: "CnView", now: int) -> None:
+    def _configured(self, view: CnView, now: int) -> None:
         view.config_future = None
         self._enter(view, Step.WAIT_PREOP2, now)
         self._event(view.spec.node_id, "identified")
@@ -347,7 +347,7 @@ class BootUp:
               Step.START: t.start_cn_timeout_us}.get(step, 0)
         return us * 1000
 
-    def _cn_step(self, view: "CnView", rec: CnBootState, mn_state: NMTState, now: int) -> None:
+    def _cn_step(self, view: CnView, rec: CnBootState, mn_state: NMTState, now: int) -> None:
         step = rec.step
         timeout = self._timeout_ns(step)
         if step == Step.IDENTIFY:

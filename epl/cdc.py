@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import logging
 import struct
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 from epl.od import Access, DataType, ObjectDictionary, array, encode_value
 from epl.pdo import MappingEntry, mapping_writes
@@ -82,7 +82,7 @@ class Cdc:
     cns: dict[int, list[CdcEntry]] = field(default_factory=dict)
 
     @classmethod
-    def parse(cls, raw: bytes) -> "Cdc":
+    def parse(cls, raw: bytes) -> Cdc:
         out = cls()
         for index, sub, data in decode(raw):
             if index == 0x1F22:
@@ -289,7 +289,7 @@ def mapping_configuration(node_id: int, od: ObjectDictionary, rpdo: Sequence[tup
 
     writes = (mapping_writes(0x1600, mapping_entries(od, rpdo))
               + mapping_writes(0x1A00, mapping_entries(od, tpdo)))
-    types = lambda objs: tuple(od.variable(i, s).data_type for i, s in objs)  # noqa: E731
+    types = lambda objs: tuple(od.variable(i, s).data_type for i, s in objs)
     return CnConfiguration(node_id, tuple(writes), types(rpdo), types(tpdo), **kw)
 
 

@@ -16,7 +16,8 @@ IdentRequest or a StatusRequest it asks this module for the frame to send. Both 
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from epl import frames as fr
 from epl.constants import NMTState
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
 class CnStatus:
     """The IdentResponse and StatusResponse of one CN, and the error list they carry."""
 
-    def __init__(self, config: "CnConfig",
+    def __init__(self, config: CnConfig,
                  verify_configuration: Callable[[], tuple[int, int]] | None = None) -> None:
         self.cfg = config
         #: 0x1020/1,2 (ConfDate_U32, ConfTime_U32) as they are now; None: both 0

@@ -14,9 +14,15 @@ import collections
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from epl.constants import ETH_HEADER_LEN, ETHERTYPE_EPL, MessageType, NMTCommandId, NMTState
+from epl.constants import (
+    ETH_HEADER_LEN,
+    ETHERTYPE_EPL,
+    MessageType,
+    NMTCommandId,
+    NMTState,
+    ServiceId,
+)
 from epl.constants import RequestedServiceId as R
-from epl.constants import ServiceId
 from epltools.pcap import read_pcap
 
 S = NMTState

@@ -14,15 +14,20 @@ import click
 
 from appliances.common import node_cli
 from epl import cdc as cdcmod
-from epl.profiles import CELL_LOSS_THRESHOLD, CELL_PRES_TIMEOUT_NS, IDENTITIES, node_profile
+from epl.profiles import (
+    CELL_LOSS_THRESHOLD,
+    CELL_PRES_TIMEOUT_NS,
+    IDENTITIES,
+    node_profile,
+)
 from eplcell.appliance_profiles import APPLIANCE_OF
 
 #: DS 301 TIME_OF_DAY: days since 1984-01-01 and ms since midnight
-EPOCH_1984 = dt.datetime(1984, 1, 1, tzinfo=dt.timezone.utc)
+EPOCH_1984 = dt.datetime(1984, 1, 1, tzinfo=dt.UTC)
 
 
 def conf_stamp(when: dt.datetime | None = None) -> tuple[int, int]:
-    when = when or dt.datetime.now(dt.timezone.utc)
+    when = when or dt.datetime.now(dt.UTC)
     d = when - EPOCH_1984
     return d.days, (d.seconds * 1000 + d.microseconds // 1000)
 

@@ -54,7 +54,7 @@ class BootCell:
             dev.cn.poll(0.005)
             dev.step()
 
-    def __enter__(self) -> "BootCell":
+    def __enter__(self) -> BootCell:
         for t in self.threads:
             t.start()
         return self

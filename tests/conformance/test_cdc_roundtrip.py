@@ -27,7 +27,7 @@ def test_cdc_round_trip_boots_the_cell(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-m", "eplcell", "up", "--appliances", "powerlink",
                           "--transport", "udp", "--cdc", str(cdc), "--duration", "25", "--quiet",
                           "--run-dir", str(run)], env=env, capture_output=True, text=True,
-                         timeout=200)
+                         timeout=200, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
     assert {n: (s or {}).get("state") for n, s in summary.items()} == {

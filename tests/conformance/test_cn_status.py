@@ -8,7 +8,8 @@ import pytest
 
 import epl
 from epl import frames as fr
-from epl.constants import NMTCommandId, RequestedServiceId as R
+from epl.constants import NMTCommandId
+from epl.constants import RequestedServiceId as R
 from epl.device import CnDevice
 from epl.dll.cn import CnConfig
 from epl.profiles import node_profile

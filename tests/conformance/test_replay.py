@@ -65,8 +65,8 @@ def test_replayed_openpowerlink_mn_brings_our_cn_to_operational(capture: str) ->
     if capture == "oplk_mn_our_cn":
         from epl.cdc import Cdc
 
-        dcf = dict(((i, s), d) for i, s, d in Cdc.parse(
-            (VECTORS / f"{capture}.cdc").read_bytes()).cns[1])
+        dcf = {(i, s): d for i, s, d in Cdc.parse(
+            (VECTORS / f"{capture}.cdc").read_bytes()).cns[1]}
         assert dev.od.read_bytes(0x1020, 1) == dcf[(0x1020, 1)]
         assert dev.od.read_bytes(0x1A00, 0) == dcf[(0x1A00, 0)]
 
