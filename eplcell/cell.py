@@ -8,7 +8,6 @@ status file, the topology actually used, and the outputs.
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from typing import Any
 
 from epl.clock import mono_ns
 
+from eplcell.run_folder import RunFolder, alive, read_json
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
                               argv, as_dict, settings)
 
@@ -30,50 +30,6 @@ from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, N
 #: nodes.) Negative values need root; without it they are not applied.
 NICENESS: dict[str, int] = {"mn_panel": -10, "cn_camera": -10, "cn_drive": -10, "cn_io": -10,
                             "plant": -10, "vision_pc": 0}
-
-#: where `eplcell up` puts run folders; `current` there links to the latest (for `eplcell fault`)
-RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
-
-
-def down_marker(run_dir: str | os.PathLike, name: str) -> Path:
-    """Present while an appliance is down on purpose (`eplcell fault kill`): not a failure."""
-    return Path(run_dir, f"{name}.down")
-
-
-def respawn(run_dir: str | os.PathLike, name: str) -> subprocess.Popen:
-    """Start an appliance again from its ``<name>.argv.json`` (by any process, e.g. the fault
-    command): same argv and namespace, log appended, new ``<name>.pid``."""
-    spec = json.loads(Path(run_dir, f"{name}.argv.json").read_text())
-    argv = spec["argv"]
-    if spec.get("netns"):
-        argv = ["ip", "netns", "exec", spec["netns"], *argv]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(spec["log"], "ab") as logf:
-        p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=env,
-                             start_new_session=True)
-    Path(run_dir, f"{name}.pid").write_text(f"{p.pid}\n")
-    down_marker(run_dir, name).unlink(missing_ok=True)
-    return p
-
-
-def read_pid(run_dir: str | os.PathLike, name: str) -> int | None:
-    try:
-        return int(Path(run_dir, f"{name}.pid").read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # a zombie (exited, not yet reaped) is not alive
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 @dataclass
@@ -86,7 +42,7 @@ class Topology:
     bridge_netns: str | None = None
 
     def write(self) -> None:
-        Path(self.run_dir, "topology.json").write_text(json.dumps(asdict(self), indent=2))
+        RunFolder(self.run_dir).write_topology(asdict(self))
 
 
 @dataclass
@@ -97,10 +53,7 @@ class Proc:
     status_path: Path
 
     def status(self) -> dict | None:
-        try:
-            return json.loads(self.status_path.read_text())
-        except (OSError, ValueError):
-            return None
+        return read_json(self.status_path)
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -159,6 +112,7 @@ class Cell:
                  options: CellOptions | None = None) -> None:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.folder = RunFolder(self.run_dir)
         self.transport = transport
         self.options = options or CellOptions()
         self.options.cycle_us = cycle_us
@@ -201,7 +155,7 @@ class Cell:
     @property
     def control_path(self) -> Path:
         """The MN's control socket (`eplcell sdo` talks to it)."""
-        return self.run_dir / "mn_panel.sock"
+        return self.folder.control_socket
 
     def start(self) -> None:
         if {"plant", "cn_camera"} & set(self.appliances):
@@ -226,7 +180,7 @@ class Cell:
         self.settings = settings(self.appliances, self.transport, self.segment, self.options)
         self.topology.nodes = as_dict(self.settings)
         self.topology.write()
-        self._link_current()
+        self.folder.link_current()
         if self.capture:
             self.capture.start()
         for name in self.appliances:
@@ -249,7 +203,7 @@ class Cell:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and not self._stopping:
             st = self.statuses()
-            io = self._app_status("cn_io")
+            io = self.folder.app_status("cn_io")
             if io and io.get("relay", {}).get("state") == "RUN":
                 return
             ready = all((st.get(n) or {}).get("state") == "OPERATIONAL"
@@ -296,28 +250,10 @@ class Cell:
         wall = max(1e-6, time.monotonic() - self._cpu0_t)
         return {n: 100 * (now[n] - self._cpu0.get(n, 0.0)) / wall for n in now}
 
-    def _app_status(self, name: str) -> dict | None:
-        try:
-            return json.loads((self.run_dir / f"{name}.app.json").read_text())
-        except (OSError, ValueError):
-            return None
-
-    def _link_current(self) -> None:
-        """Point ``RUNS_ROOT/current`` at this run when it lives there (what `up` does)."""
-        try:
-            if self.run_dir.resolve().parent != RUNS_ROOT.resolve():
-                return
-            tmp = RUNS_ROOT / f".current-{os.getpid()}"
-            tmp.unlink(missing_ok=True)
-            tmp.symlink_to(self.run_dir.resolve())
-            os.replace(tmp, RUNS_ROOT / "current")
-        except OSError:
-            pass
-
     def spawn(self, name: str) -> Proc:
         """Start (or start again) one appliance; its log is appended to."""
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log_path = self.run_dir / f"{name}.log"
+        log_path = self.folder.log(name)
         cmd = self._argv(name)
         nice = NICENESS.get(name, 0) if os.geteuid() == 0 else max(0, NICENESS.get(name, 0))
         if nice:
@@ -330,14 +266,11 @@ class Cell:
             else:
                 p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True)
-        self.procs[name] = Proc(name, p, log_path, self.run_dir / f"{name}.status.json")
+        self.procs[name] = Proc(name, p, log_path, self.folder.status_file(name))
         nid = APPLIANCES[name]
         netns = (self.segment.netns_name(nid if nid is not None else name)
                  if self.segment else None)
-        (self.run_dir / f"{name}.argv.json").write_text(json.dumps(
-            {"argv": cmd, "netns": netns, "log": str(log_path)}, indent=1))
-        (self.run_dir / f"{name}.pid").write_text(f"{p.pid}\n")
-        down_marker(self.run_dir, name).unlink(missing_ok=True)
+        self.folder.started(name, cmd, netns, p.pid)
         return self.procs[name]
 
     def kill(self, name: str, sig: int = 9) -> None:
@@ -352,15 +285,9 @@ class Cell:
     def failed(self) -> list[Proc]:
         """Appliances that died by themselves: not those `eplcell fault` took down on purpose
         (a down marker) or started again (a live pid in ``<name>.pid``)."""
-        out = []
-        for name, p in self.procs.items():
-            if p.popen.poll() is None or down_marker(self.run_dir, name).exists():
-                continue
-            pid = read_pid(self.run_dir, name)
-            if pid is not None and pid != p.popen.pid and _alive(pid):
-                continue
-            out.append(p)
-        return out
+        return [p for name, p in self.procs.items()
+                if p.popen.poll() is not None and not self.folder.is_down(name)
+                and self.folder.restarted_elsewhere(name, p.popen.pid) is None]
 
     def statuses(self) -> dict[str, dict | None]:
         return {n: p.status() for n, p in self.procs.items()}
@@ -382,21 +309,17 @@ class Cell:
                            for n, v in mn.get("cns", {}).items())
             parts.append(f"cycles={c['cycles']} skipped={c['cycles_skipped']} PRes p50 {lat}")
         try:
-            live = json.loads((self.run_dir / "score.live.json").read_text())
+            live = read_json(self.run_dir / "score.live.json") or {}
             parts.append(f"tracking error {live['error_rms_mm']:.0f} mm RMS (last "
                          f"{live['window_s']:.0f} s)")
-        except (OSError, ValueError, KeyError):
+        except KeyError:
             pass
         return " ".join(parts)
 
     def _respawned(self) -> list[int]:
         """Process groups started again from outside (by `eplcell fault`), still running."""
-        pids = []
-        for name, p in self.procs.items():
-            pid = read_pid(self.run_dir, name)
-            if pid is not None and pid != p.popen.pid and _alive(pid):
-                pids.append(pid)
-        return pids
+        pids = (self.folder.restarted_elsewhere(n, p.popen.pid) for n, p in self.procs.items())
+        return [pid for pid in pids if pid is not None]
 
     def stop(self) -> None:
         self._stopping = True
@@ -422,9 +345,9 @@ class Cell:
                 except ProcessLookupError:
                     break
                 end = time.monotonic() + 3
-                while _alive(pid) and time.monotonic() < end:
+                while alive(pid) and time.monotonic() < end:
                     time.sleep(0.05)
-                if not _alive(pid):
+                if not alive(pid):
                     break
         for p in self.procs.values():
             if p.popen.poll() is None:

@@ -50,6 +50,8 @@ from typing import Any
 
 from epl.clock import mono_ns, now_ns
 
+from eplcell.run_folder import RunFolder, RunFolderError, alive
+
 FAULTS_LOG = "faults.log"
 ACTIVE_FILE = "faults.active.json"
 KINDS = ("impair", "link", "stop", "kill")
@@ -91,11 +93,9 @@ class RunCell:
     def load(cls, run_dir: str | os.PathLike) -> RunCell:
         run = Path(run_dir)
         try:
-            topo = json.loads((run / "topology.json").read_text())
-        except OSError:
-            raise FaultError(f"{run}: no topology.json: not the run folder of a cell") from None
-        except ValueError as exc:
-            raise FaultError(f"{run}/topology.json: {exc}") from None
+            topo = RunFolder(run).topology()
+        except RunFolderError as exc:
+            raise FaultError(str(exc)) from None
         nodes = {}
         for name, n in topo.get("nodes", {}).items():
             nid = None if n.get("node_id") is None else int(n["node_id"])
@@ -123,9 +123,7 @@ class RunCell:
         raise FaultError(f"no node {text!r} in this cell; nodes: {known}")
 
     def pid(self, name: str) -> int:
-        from eplcell.cell import read_pid
-
-        pid = read_pid(self.run_dir, name)
+        pid = RunFolder(self.run_dir).read_pid(name)
         if pid is None:
             raise FaultError(f"{name}: no {name}.pid in {self.run_dir} (cell started by an "
                              "older eplcell?)")
@@ -374,26 +372,24 @@ def _stop_end(run: RunCell, rec: dict, final: bool) -> dict:
 
 
 def _kill_start(run: RunCell, ref: NodeRef, spec: FaultSpec, fid: str) -> dict:
-    from eplcell.cell import _alive, down_marker
-
     pid = run.pid(ref.name)
-    down_marker(run.run_dir, ref.name).write_text(fid + "\n")
+    marker = RunFolder(run.run_dir).down_marker(ref.name)
+    marker.write_text(fid + "\n")
     if not _signal_group(pid, signal.SIGKILL):
-        down_marker(run.run_dir, ref.name).unlink(missing_ok=True)
+        marker.unlink(missing_ok=True)
         raise FaultError(f"{ref.name}: process {pid} is not running")
     end_t = time.monotonic() + 5
-    while _alive(pid) and time.monotonic() < end_t:
+    while alive(pid) and time.monotonic() < end_t:
         time.sleep(0.01)
     return {"pid": pid}
 
 
 def _kill_end(run: RunCell, rec: dict, final: bool) -> dict:
-    from eplcell.cell import down_marker, respawn
-
+    folder = RunFolder(run.run_dir)
     if final:
-        down_marker(run.run_dir, rec["node"]).unlink(missing_ok=True)
+        folder.down_marker(rec["node"]).unlink(missing_ok=True)
         return {"restarted": False}
-    p = respawn(run.run_dir, rec["node"])
+    p = folder.respawn(rec["node"])
     return {"new_pid": p.pid}
 
 
@@ -466,11 +462,9 @@ def _impair_teardown(state: dict) -> dict:
     counters: dict = {}
     pid = state.get("relay_pid")
     if pid:
-        from eplcell.cell import _alive
-
         _signal_group(pid, signal.SIGTERM)
         end_t = time.monotonic() + 3
-        while _alive(pid) and time.monotonic() < end_t:
+        while alive(pid) and time.monotonic() < end_t:
             time.sleep(0.01)
         _signal_group(pid, signal.SIGKILL)
         with contextlib.suppress(OSError, ValueError):

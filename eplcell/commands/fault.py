@@ -19,9 +19,9 @@ from eplcell import fault as F
 
 
 def _run(run_dir: str | None) -> F.RunCell:
-    from eplcell.cell import RUNS_ROOT
+    from eplcell.run_folder import latest
 
-    path = Path(run_dir) if run_dir else RUNS_ROOT / "current"
+    path = Path(run_dir) if run_dir else latest().path
     if not path.exists():
         raise click.UsageError(f"no cell at {path}: start one with `eplcell up` or give "
                                "--run-dir")
@@ -273,11 +273,11 @@ def soak_cmd(duration, start_cell, transport, cycle_us, out, run_dir) -> None:
 def _sample(run: F.RunCell, procs: dict[str, Any]) -> dict[str, Any]:
     import psutil
 
-    from eplcell.cell import read_pid
+    from eplcell.run_folder import RunFolder
 
     s: dict[str, Any] = {"t": time.time(), "rss": {}, "cpu": {}, "state": {}}
     for name in run.nodes:
-        pid = read_pid(run.run_dir, name)
+        pid = RunFolder(run.run_dir).read_pid(name)
         p = procs.get(name)
         if pid is not None and (p is None or p.pid != pid):
             try:

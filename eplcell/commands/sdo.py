@@ -19,13 +19,16 @@ _TYPES = {
 
 def find_control(run_dir: str | None) -> str:
     """The control socket of the given run, or of the newest run that is still up."""
+    from eplcell.run_folder import RUNS_ROOT, RunFolder
+
     if run_dir:
-        path = os.path.join(run_dir, "mn_panel.sock")
+        path = str(RunFolder(run_dir).control_socket)
     else:
-        base = os.path.join(os.environ.get("TMPDIR", "/tmp"), "eplcell")
-        socks = sorted(glob.glob(os.path.join(base, "*", "mn_panel.sock")), key=os.path.getmtime)
+        name = RunFolder(RUNS_ROOT).control_socket.name
+        socks = sorted(glob.glob(os.path.join(RUNS_ROOT, "*", name)), key=os.path.getmtime)
         if not socks:
-            raise click.ClickException(f"no running cell found under {base} (give --run-dir)")
+            raise click.ClickException(f"no running cell found under {RUNS_ROOT} (give "
+                                       "--run-dir)")
         path = socks[-1]
     if not os.path.exists(path):
         raise click.ClickException(f"no running cell: {path} does not exist")

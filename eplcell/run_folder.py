@@ -1,0 +1,168 @@
+"""The run folder's protocol: what one process of the cell leaves there for the others.
+
+`eplcell up` (:mod:`eplcell.cell`) writes it, `eplcell fault`, `eplcell sdo`, the soak and the
+tests read it; none of them needs the others' code, only this. The files, per appliance NAME
+(docs/DESIGN.md, "Run folder"):
+
+- ``NAME.pid``: the pid (and process group) of the appliance's current process;
+- ``NAME.argv.json``: how to start it again: ``argv``, ``netns`` (or null) and ``log``;
+- ``NAME.down``: present while it is down on purpose (`eplcell fault kill`), not a failure;
+- ``NAME.log``, ``NAME.status.json`` (the node runtime's status), ``NAME.app.json`` (its
+  application's figures);
+- ``topology.json``: where every appliance runs (:class:`eplcell.cell.Topology`);
+- ``mn_panel.sock`` (the MN's control socket), ``hmi.token``, ``hmi.sock`` (the HMI's UNIX
+  socket), ``faults.log``, ``report.json``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+#: where `eplcell up` puts run folders; ``current`` there links to the latest one
+RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
+
+
+class RunFolderError(RuntimeError):
+    """A folder that is not (or no longer) a cell's run folder; the message is one line."""
+
+
+def alive(pid: int) -> bool:
+    """The process exists and has not exited (a zombie, not yet reaped, is not alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def read_json(path: str | os.PathLike) -> dict | None:
+    """A JSON file another process writes (atomically or not): None while absent or partial."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """One run folder, by path; every method is safe to call from any process."""
+
+    path: Path
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        object.__setattr__(self, "path", Path(path))
+
+    # -- file names ---------------------------------------------------------------------------
+    def file(self, name: str, suffix: str) -> Path:
+        return self.path / f"{name}{suffix}"
+
+    def log(self, name: str) -> Path:
+        return self.file(name, ".log")
+
+    def status_file(self, name: str) -> Path:
+        return self.file(name, ".status.json")
+
+    def app_file(self, name: str) -> Path:
+        return self.file(name, ".app.json")
+
+    def down_marker(self, name: str) -> Path:
+        return self.file(name, ".down")
+
+    @property
+    def control_socket(self) -> Path:
+        """The MN's control socket (`eplcell sdo`, the operator's acknowledgement)."""
+        return self.path / "mn_panel.sock"
+
+    @property
+    def hmi_token(self) -> Path:
+        return self.path / "hmi.token"
+
+    @property
+    def hmi_socket(self) -> Path:
+        """The HMI's UNIX socket: reachable from the host whatever namespace the panel is in."""
+        return self.path / "hmi.sock"
+
+    # -- what the processes write -----------------------------------------------------------
+    def status(self, name: str) -> dict | None:
+        return read_json(self.status_file(name))
+
+    def app_status(self, name: str) -> dict | None:
+        return read_json(self.app_file(name))
+
+    def topology(self) -> dict[str, Any]:
+        """``topology.json``; :class:`RunFolderError` when this is no cell's run folder."""
+        try:
+            return json.loads((self.path / "topology.json").read_text())
+        except OSError:
+            raise RunFolderError(f"{self.path}: no topology.json: not the run folder of a "
+                                 "cell") from None
+        except ValueError as exc:
+            raise RunFolderError(f"{self.path}/topology.json: {exc}") from None
+
+    def write_topology(self, topology: dict[str, Any]) -> None:
+        (self.path / "topology.json").write_text(json.dumps(topology, indent=2))
+
+    # -- processes ----------------------------------------------------------------------------
+    def read_pid(self, name: str) -> int | None:
+        try:
+            return int(self.file(name, ".pid").read_text())
+        except (OSError, ValueError):
+            return None
+
+    def started(self, name: str, argv: list[str], netns: str | None, pid: int) -> None:
+        """Record a start: how to start it again, its pid; it is no longer down."""
+        self.file(name, ".argv.json").write_text(json.dumps(
+            {"argv": argv, "netns": netns, "log": str(self.log(name))}, indent=1))
+        self.file(name, ".pid").write_text(f"{pid}\n")
+        self.down_marker(name).unlink(missing_ok=True)
+
+    def respawn(self, name: str) -> subprocess.Popen:
+        """Start an appliance again from its ``NAME.argv.json`` (by any process): same argv
+        and namespace, log appended, new ``NAME.pid``."""
+        spec = json.loads(self.file(name, ".argv.json").read_text())
+        argv = spec["argv"]
+        if spec.get("netns"):
+            argv = ["ip", "netns", "exec", spec["netns"], *argv]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(spec["log"], "ab") as logf:
+            p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=env,
+                                 start_new_session=True)
+        self.file(name, ".pid").write_text(f"{p.pid}\n")
+        self.down_marker(name).unlink(missing_ok=True)
+        return p
+
+    def restarted_elsewhere(self, name: str, own_pid: int) -> int | None:
+        """The pid of a live process of ``name`` that another process started (by
+        :meth:`respawn`) in place of ``own_pid``; None when there is none."""
+        pid = self.read_pid(name)
+        return pid if pid is not None and pid != own_pid and alive(pid) else None
+
+    def is_down(self, name: str) -> bool:
+        return self.down_marker(name).exists()
+
+    # -- the latest run ----------------------------------------------------------------------
+    def link_current(self) -> None:
+        """Point ``RUNS_ROOT/current`` at this folder when it lives there (what `up` does)."""
+        try:
+            if self.path.resolve().parent != RUNS_ROOT.resolve():
+                return
+            tmp = RUNS_ROOT / f".current-{os.getpid()}"
+            tmp.unlink(missing_ok=True)
+            tmp.symlink_to(self.path.resolve())
+            os.replace(tmp, RUNS_ROOT / "current")
+        except OSError:
+            pass
+
+
+def latest() -> RunFolder:
+    """The folder of the latest `eplcell up` (``RUNS_ROOT/current``)."""
+    return RunFolder(RUNS_ROOT / "current")
