@@ -333,7 +333,7 @@ class Cell:
                 self._scorer.kill()
             self._scorer = None
         try:  # undo injected faults first (stopped processes, diverted links)
-            from eplcell.fault import clear_run
+            from eplcell.faults import clear_run
 
             clear_run(self.run_dir, reason="cell stopped")
         except Exception:  # never let a fault clean-up keep the cell from stopping

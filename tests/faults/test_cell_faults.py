@@ -14,7 +14,8 @@ import pytest
 from epltools.analysis.capture import read_capture
 from epltools.analysis.link import locate
 from epltools.analysis.table import PREQ, PRES, SOC, build
-from eplcell import fault as F
+from eplcell import faults as F
+from eplcell.faults.analysis import episode_figures
 from eplcell.cell import Cell, can_use_netns
 
 pytestmark = pytest.mark.skipif(can_use_netns() is not None,
@@ -97,7 +98,7 @@ def test_loss_on_the_drive_link(cell: Cell) -> None:
     assert cell.procs["mn_panel"].popen.pid == mn_pid and not cell.failed()
     cell.stop()
     final = cell.statuses()
-    (fig,) = F.episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
     # 5 % of the PReq (to) and 5 % of the PRes (from) are lost: ~10 % missing at the bridge
     # counts only the PRes side plus the PRes never asked for
     assert fig.preq > 1000
@@ -121,7 +122,7 @@ def test_camera_cable_pulled_for_2_s(cell: Cell) -> None:
     assert cn_view(cell, 3)["pres_received"] > io_before + 50  # the others kept cycling
     cell.stop()
     final = cell.statuses()
-    (fig,) = F.episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
     # loss-of-PRes threshold 96, +8 per miss: dropped on the 12th missed PRes (fewer if the
     # counter was not back at zero from earlier misses)
     assert fig.detected_cycles is not None and 1 <= fig.detected_cycles <= 14
@@ -146,6 +147,6 @@ def test_drive_killed_and_restarted(cell: Cell) -> None:
     assert "CN 2 lost: loss of PRes" in cell.procs["mn_panel"].log_path.read_text()
     assert cell.procs["mn_panel"].popen.pid == mn_pid and not cell.failed()
     cell.stop()
-    (fig,) = F.episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
     assert fig.detected_cycles is not None and 1 <= fig.detected_cycles <= 14
     assert fig.recovered_ms is not None  # it came back after the end

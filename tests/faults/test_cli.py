@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from eplcell import fault as F
+from eplcell import faults as F
 from eplcell.commands.fault import command
 
 

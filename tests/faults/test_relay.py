@@ -11,7 +11,7 @@ import pytest
 
 from epltools.netns import Segment, netns_unavailable_reason
 from epl.transport.raw import RawTransport
-from eplcell import fault as F
+from eplcell import faults as F
 
 pytestmark = pytest.mark.skipif(netns_unavailable_reason() is not None,
                                 reason=f"needs root and ip netns: {netns_unavailable_reason()}")
