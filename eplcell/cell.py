@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -195,28 +196,11 @@ class Cell:
                                               name="operator")
             self._operator.start()
 
-    def _acknowledge_safety(self, timeout_s: float = 60.0) -> None:
-        """Do what the operator does after power-on: acknowledge the safety relay on the panel
-        (it opens at power-up and needs a reset before anything moves). Once, at start."""
-        from epl.runtime.control import request
+    def _acknowledge_safety(self) -> None:
+        from eplcell.operator import acknowledge_safety
 
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end and not self._stopping:
-            st = self.statuses()
-            io = self.folder.app_status("cn_io")
-            if io and io.get("relay", {}).get("state") == "RUN":
-                return
-            ready = all((st.get(n) or {}).get("state") == "OPERATIONAL"
-                        for n in ("mn_panel", "cn_io"))
-            if ready and self.control_path.exists():
-                try:
-                    request(str(self.control_path), {"op": "sdo_write", "node": 240,
-                                                      "index": 0x2000, "sub": 9, "data": "01"},
-                            timeout=5)
-                except OSError:
-                    pass
-                time.sleep(1.0)
-            time.sleep(0.2)
+        acknowledge_safety(self.statuses, lambda: (self.folder.app_status("cn_io") or {}).get(
+            "relay"), str(self.control_path), lambda: self._stopping)
 
     def _start_scorer(self) -> None:
         """The self-score recorder beside the plant (in its namespace, where zenoh reaches)."""
@@ -315,6 +299,26 @@ class Cell:
         except KeyError:
             pass
         return " ".join(parts)
+
+    def watch(self, duration: float | None, stop: Callable[[], bool],
+              line: Callable[[str], None] | None = None, period_s: float = 0.5) -> list[Proc]:
+        """Run until ``duration`` s have passed or ``stop()``; ``line`` gets the live status
+        line every ``period_s``. Returns the appliances that died by themselves (empty: the run
+        went its course); Ctrl-C ends it like ``stop``."""
+        end = time.monotonic() + duration if duration else None
+        last = 0.0
+        try:
+            while not stop() and (end is None or time.monotonic() < end):
+                dead = self.failed()
+                if dead:
+                    return dead
+                if line is not None and time.monotonic() - last > period_s:
+                    last = time.monotonic()
+                    line(self.status_line())
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            pass
+        return []
 
     def _respawned(self) -> list[int]:
         """Process groups started again from outside (by `eplcell fault`), still running."""

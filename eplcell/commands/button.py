@@ -7,17 +7,10 @@ An E-stop stays pressed until released (a latching mushroom button); reset is mo
 """
 from __future__ import annotations
 
-import time
-
 import click
-import numpy as np
 
 from appliances.common import bus
-
-BUTTONS = {"estop-cabinet": bus.Button.ESTOP_CABINET, "estop-robot": bus.Button.ESTOP_ROBOT,
-           "reset": bus.Button.RESET}
-_FIELD = {bus.Button.ESTOP_CABINET: "estop_cabinet", bus.Button.ESTOP_ROBOT: "estop_robot",
-          bus.Button.RESET: "reset"}
+from eplcell.operator import BUTTONS, press
 
 
 @click.command()
@@ -33,26 +26,8 @@ def command(button: str, action: str, connect: tuple[str, ...], timeout: float) 
         if "/" not in ep or ":" not in ep:
             raise click.BadParameter(f"{ep!r} is not a zenoh endpoint like tcp/127.0.0.1:7447",
                                      param_hint="--connect")
-    b = BUTTONS[button]
     pressed = action == "press"
-    session = bus.open_session(listen=[], connect=list(connect))
-    try:
-        sub = bus.BusSubscriber(session, bus.Key.BUTTONS)
-        pub = bus.BusPublisher(session, bus.Key.BUTTON_CMD)
-        cmd = np.zeros(1, bus.BUTTON_CMD_DTYPE)
-        cmd["button"], cmd["pressed"] = int(b), int(pressed)
-        deadline = time.monotonic() + timeout
-        sent_at = 0.0
-        while time.monotonic() < deadline:
-            if time.monotonic() - sent_at > 0.5:  # resend until seen: the route may be new
-                cmd["t_ns"] = time.time_ns()
-                pub.put([cmd])
-                sent_at = time.monotonic()
-            msg = sub.recv(timeout=0.05)
-            if msg is not None and int(msg["buttons"][_FIELD[b]][-1]) == int(pressed):
-                click.echo(f"{button} {'pressed' if pressed else 'released'}")
-                return
+    if not press(button, pressed, list(connect), timeout):
         raise click.ClickException(f"no plant confirmed {button} {action} within {timeout} s "
                                    f"(connect {', '.join(connect)})")
-    finally:
-        session.close()
+    click.echo(f"{button} {'pressed' if pressed else 'released'}")

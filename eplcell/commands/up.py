@@ -1,7 +1,6 @@
 """`eplcell up`: start the cell, show a live status line, stop it cleanly."""
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -11,6 +10,7 @@ from pathlib import Path
 import click
 
 from eplcell.cell import Cell, can_use_netns
+from eplcell.outputs import write_outputs
 from eplcell.topology import APPLIANCES, POWERLINK, START_ORDER, CellOptions
 
 #: the default set of appliances (`--appliances`)
@@ -129,45 +129,19 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
                     click.echo(f"eplcell: the HMI listens in namespace {pan.netns}: e.g. "
                                f"ip netns exec {pan.netns} chromium --no-sandbox {url}, or "
                                "forward it, see docs/hmi.md", err=True)
-            end = time.monotonic() + duration if duration else None
-            last_line = 0.0
-            try:
-                while not stop["flag"] and (end is None or time.monotonic() < end):
-                    dead = cell.failed()
-                    if dead:
-                        for p in dead:
-                            click.echo(f"\neplcell: {p.name} exited with code "
-                                       f"{p.popen.returncode}; last log lines:\n"
-                                       f"{p.log_tail()}", err=True)
-                        sys.exit(1)
-                    if not quiet and time.monotonic() - last_line > 0.5:
-                        last_line = time.monotonic()
-                        line = cell.status_line()
-                        if sys.stderr.isatty():
-                            click.echo("\r\033[K" + line[:200], nl=False, err=True)
-                        else:
-                            click.echo(line, err=True)
-                    time.sleep(0.1)
-            except KeyboardInterrupt:
-                pass
-        summary = cell.statuses()  # the nodes wrote their final status as they stopped
-        if "plant" in names:
-            from eplcell import report as rep
-
-            report, arrays = rep.build(Path(run_dir), source=source or "event",
-                                       cpu_percent=cell.final_cpu,
-                                       capture=Path(capture) if capture else None)
-            out = Path(report_path) if report_path else Path(run_dir, "report.json")
-            out.write_text(json.dumps(report, indent=2))
-            rep.picture(out.with_suffix(".png"), report, arrays)
-            click.echo(rep.table(report))
-            click.echo(f"report: {out} (+ {out.with_suffix('.png').name})")
-        Path(run_dir, "summary.json").write_text(json.dumps(summary, indent=2))
-        click.echo("", err=True)
-        for name, st in summary.items():
-            state = (st or {}).get("state") or ("running" if st else "no status")
-            click.echo(f"{name:10s} {state}")
-        if capture:
-            click.echo(f"capture: {capture}")
+            live = None
+            if not quiet:
+                tty = sys.stderr.isatty()
+                live = (lambda ln: click.echo("\r\033[K" + ln[:200], nl=False, err=True)) if tty \
+                    else (lambda ln: click.echo(ln, err=True))
+            dead = cell.watch(duration, lambda: stop["flag"], live)
+            for p in dead:
+                click.echo(f"\neplcell: {p.name} exited with code {p.popen.returncode}; last "
+                           f"log lines:\n{p.log_tail()}", err=True)
+            if dead:
+                sys.exit(1)
+        for line in write_outputs(cell, source=source, capture=capture,
+                                  report_path=report_path):
+            click.echo(line)
     finally:
         signal.signal(signal.SIGTERM, old)
