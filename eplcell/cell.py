@@ -20,7 +20,7 @@ from typing import Any
 
 from epl.clock import mono_ns
 
-from eplcell.run_folder import RunFolder, alive, read_json
+from eplcell.run_folder import RunFolder, alive, child_env, read_json
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
                               argv, as_dict, settings)
 
@@ -110,7 +110,11 @@ class Cell:
                  rt: bool = False, capture: str | None = None,
                  extra_args: dict[str, list[str]] | None = None,
                  appliances: tuple[str, ...] = POWERLINK,
-                 options: CellOptions | None = None) -> None:
+                 options: CellOptions | None = None,
+                 stand_ins: dict[str, list[str]] | None = None) -> None:
+        """``extra_args``: more options for an appliance's command line; ``stand_ins``: a
+        whole command line run in an appliance's place (a test's own MN, say), with the
+        appliance's namespace, log, pid and status file."""
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.folder = RunFolder(self.run_dir)
@@ -121,6 +125,7 @@ class Cell:
         self.cycle_us = cycle_us
         self.capture_path = capture
         self.extra = extra_args or {}
+        self.stand_ins = stand_ins or {}
         unknown = set(appliances) - set(APPLIANCES)
         if unknown:
             raise ValueError(f"unknown appliances: {', '.join(sorted(unknown))}")
@@ -151,6 +156,8 @@ class Cell:
         self.stop()
 
     def _argv(self, name: str) -> list[str]:
+        if name in self.stand_ins:
+            return list(self.stand_ins[name])
         return argv(self.settings[name], self.options, self.run_dir) + self.extra.get(name, [])
 
     @property
@@ -187,7 +194,7 @@ class Cell:
         for name in self.appliances:
             self.spawn(name)
         self.started_mono = mono_ns()
-        if "plant" in self.appliances:
+        if "plant" in self.appliances and self.options.score:
             self._start_scorer()
         self._cpu0 = self._cpu_times()
         self._cpu0_t = time.monotonic()
@@ -210,10 +217,10 @@ class Cell:
         with open(self.run_dir / "scorer.log", "ab") as logf:
             if self.segment is not None:
                 self._scorer = self.segment.popen("plant", cmd, stdout=logf,
-                                                  stderr=subprocess.STDOUT)
+                                                  stderr=subprocess.STDOUT, env=child_env())
             else:
                 self._scorer = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
-                                                start_new_session=True)
+                                                env=child_env(), start_new_session=True)
 
     def _cpu_times(self) -> dict[str, float]:
         import psutil
@@ -236,7 +243,7 @@ class Cell:
 
     def spawn(self, name: str) -> Proc:
         """Start (or start again) one appliance; its log is appended to."""
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = child_env()
         log_path = self.folder.log(name)
         cmd = self._argv(name)
         nice = NICENESS.get(name, 0) if os.geteuid() == 0 else max(0, NICENESS.get(name, 0))

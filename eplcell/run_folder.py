@@ -26,6 +26,19 @@ from typing import Any
 RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
 
 
+#: the checkout (or site-packages) this eplcell runs from
+CODE_ROOT = Path(__file__).resolve().parents[1]
+
+
+def child_env() -> dict[str, str]:
+    """The environment of the cell's processes: this eplcell's code first on the path (so a
+    respawned or stand-in process runs the same code as the one that started the cell),
+    unbuffered output (their logs are read live)."""
+    path = os.environ.get("PYTHONPATH", "")
+    return dict(os.environ, PYTHONUNBUFFERED="1",
+                PYTHONPATH=os.pathsep.join(p for p in (str(CODE_ROOT), path) if p))
+
+
 class RunFolderError(RuntimeError):
     """A folder that is not (or no longer) a cell's run folder; the message is one line."""
 
@@ -132,9 +145,8 @@ class RunFolder:
         argv = spec["argv"]
         if spec.get("netns"):
             argv = ["ip", "netns", "exec", spec["netns"], *argv]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(spec["log"], "ab") as logf:
-            p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=env,
+            p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=child_env(),
                                  start_new_session=True)
         self.file(name, ".pid").write_text(f"{p.pid}\n")
         self.down_marker(name).unlink(missing_ok=True)

@@ -6,7 +6,7 @@ One table says who the appliances are; :func:`settings` says, for a run, where e
 here, `eplcell node NAME` starts one of them with explicit settings, and docker compose uses the
 same entry points with the same options, so the three cannot drift apart.
 
-Links (CELL.md §1): POWERLINK between the MN and the CNs; zenoh from every appliance to the
+Links (docs/DESIGN.md, "Hosts and links"): POWERLINK between the MN and the CNs; zenoh from every appliance to the
 plant (which listens); Modbus/TCP from the vision PC to the panel (which listens). In
 namespaces all of them cross the one segment bridge (the raw POWERLINK sockets take EtherType
 0x88AB only, IP passes beside them); on loopback they use 127.0.0.1.
@@ -27,6 +27,8 @@ START_ORDER = ("plant", "cn_camera", "cn_drive", "cn_io", "vision_pc", "mn_panel
 POWERLINK = tuple(n for n in START_ORDER if APPLIANCES[n] is not None)
 HOSTS = tuple(n for n in START_ORDER if APPLIANCES[n] is None)
 ZENOH_PORT = 7447
+#: POWERLINK/UDP's default loopback base (epl.transport.udp.DEFAULT_BASE)
+UDP_DEFAULT_BASE = "127.0.1.0"
 #: Modbus/TCP: the standard port in namespaces (root), 5020 on loopback (no root needed)
 MODBUS_PORT_NETNS = 502
 MODBUS_PORT_LOOPBACK = 5020
@@ -45,8 +47,15 @@ class CellOptions:
     modbus_port: int | None = None
     #: acknowledge the safety relay once at start, as the operator does after power-on
     operator_ack: bool = True
-    #: the panel's HMI web server port (HMI, issue 9); it listens on the panel's own address
-    hmi_port: int = 8080
+    #: the panel's HMI web server port on the panel's own address; None: no HMI
+    hmi_port: int | None = 8080
+    #: POWERLINK/UDP: node N listens on this base + N (several cells on one host each take
+    #: their own 127.x.y.0)
+    udp_base: str = UDP_DEFAULT_BASE
+    #: the plant's zenoh port (it listens; every other appliance connects)
+    zenoh_port: int = ZENOH_PORT
+    #: run the self-score recorder beside the plant
+    score: bool = True
 
 
 @dataclass
@@ -81,10 +90,10 @@ def settings(names: tuple[str, ...], transport: str, segment: object | None,
             if nid is not None:
                 from epl.transport.udp import node_address
 
-                s.udp = "%s:%d" % node_address(nid)
+                s.udp = "%s:%d" % node_address(nid, opts.udp_base)
         out[name] = s
     plant_ip = out["plant"].ipv4 if "plant" in out else "127.0.0.1"
-    plant_ep = f"tcp/{plant_ip}:{ZENOH_PORT}"
+    plant_ep = f"tcp/{plant_ip}:{opts.zenoh_port}"
     modbus_port = opts.modbus_port or (MODBUS_PORT_NETNS if segment is not None
                                        else MODBUS_PORT_LOOPBACK)
     for s in out.values():
@@ -107,6 +116,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
     if s.node_id is not None:
         a += ["--cycle-us", str(opts.cycle_us), "--status-file", status]
         a += ["--transport", "raw", "--iface", s.iface] if s.iface else ["--transport", "udp"]
+        if not s.iface and opts.udp_base != UDP_DEFAULT_BASE:
+            a += ["--udp-base", opts.udp_base]
         if opts.rt:
             a.append("--rt")
         for ep in s.zenoh_connect:
@@ -131,10 +142,13 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a += ["--path", str(opts.path)]
         if opts.speed:
             a += ["--speed", opts.speed]
-        # HMI (issue 9): on the panel's address (loopback over UDP, its segment address in
+        # the HMI on the panel's address (loopback over UDP, its segment address in
         # namespaces); the operator token comes from a file in the run folder, never argv
-        a += ["--hmi-host", s.ipv4, "--hmi-port", str(opts.hmi_port),
-              "--hmi-token-file", str(run_dir / "hmi.token")]
+        if opts.hmi_port is None:
+            a += ["--hmi-host", "off"]
+        else:
+            a += ["--hmi-host", s.ipv4, "--hmi-port", str(opts.hmi_port),
+                  "--hmi-token-file", str(run_dir / "hmi.token")]
     if s.name == "vision_pc":
         a += ["--status-file", status]
         for ep in s.zenoh_connect:

@@ -31,7 +31,7 @@ def parse_appliances(text: str) -> tuple[str, ...]:
     return names
 
 
-#: the cell's design cycle (CELL.md §3)
+#: the cell's design cycle (docs/DESIGN.md, "Timing")
 SPEC_CYCLE_US = 1000
 
 
@@ -105,7 +105,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
     run_dir = run_dir or _default_run_dir()
-    # HMI (issue 9): the operator token, made here so it can be printed before the panel runs
+    # the HMI's operator token, made here so it can be printed before the panel runs
     from appliances.mn_panel.hmi.server import load_or_create_token
 
     Path(run_dir).mkdir(parents=True, exist_ok=True)
@@ -120,7 +120,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         with Cell(run_dir, transport, cycle_us, rt=rt, capture=capture, appliances=names,
                   options=opts) as cell:
             click.echo(f"eplcell: run folder {run_dir} ({transport})", err=True)
-            if "mn_panel" in cell.settings:  # HMI (issue 9)
+            if "mn_panel" in cell.settings:
                 pan = cell.settings["mn_panel"]
                 url = f"http://{pan.ipv4}:{opts.hmi_port}/"
                 click.echo(f"eplcell: HMI {url}#token={hmi_token}  (operator token also in "

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -39,26 +37,15 @@ from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
 from epl.clock import now_ns
 from epl.constants import SdoAbortCode as A
 from epl.runtime.control import request
+from eplcell.cell import Cell
+from eplcell.topology import CellOptions
+from tests.helpers import ROOT, child_env, eventually, free_port, read_json, wait_for
 
-ROOT = Path(__file__).resolve().parents[2]
 UDP_BASE = "127.0.11.0"
 CYCLE_US = 2000  # the 2-core CI host is shared: 2 ms keeps the MN's grid on this load
 PRES_TIMEOUT_US = 1500
 #: the ball's radius on the sensor, px (≈ 6.3): the tracker's winner is an edge pixel
 BALL_PX = EVENT_CAMERA.fx * BALL_RADIUS_MM / (EVENT_CAMERA.C[2] - BALL_RADIUS_MM)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
 
 
 def pres_rows(path: Path) -> np.ndarray:
@@ -99,80 +86,54 @@ class Valves(threading.Thread):
 def sdo_cli(run: Path, *args: str) -> subprocess.CompletedProcess:
     """`eplcell sdo ...` against the running MN (the camera's types given: see the report)."""
     return subprocess.run([sys.executable, "-m", "eplcell", "sdo", *args, "--run-dir", str(run)],
-                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=30)
+                          cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=30)
 
 
-def _env() -> dict:
-    return {**os.environ, "PYTHONPATH": str(ROOT)}
+def observer(run: Path) -> list[str]:
+    """The MN in the panel's place: mn_observer.py, logging CN 1's PRes to pres.txt."""
+    return [sys.executable, "-m", "tests.cn_camera_node.mn_observer", "--transport", "udp",
+            "--udp-base", UDP_BASE, "--cycle-us", str(CYCLE_US), "--pres-timeout-us",
+            str(PRES_TIMEOUT_US), "--control", str(run / "mn_panel.sock"), "--out",
+            str(run / "pres.txt"), "--status-file", str(run / "mn_panel.status.json")]
 
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
     run = tmp_path_factory.mktemp("camcell")
-    port = free_port()
-    zenoh_ep = f"tcp/127.0.0.1:{port}"
-    procs: dict[str, subprocess.Popen] = {}
-
-    def start(name: str, argv: list[str]) -> None:
-        log = open(run / f"{name}.log", "w")
-        procs[name] = subprocess.Popen([sys.executable, *argv], cwd=ROOT, env=_env(),
-                                       stdout=log, stderr=subprocess.STDOUT)
-        log.close()
-
+    opts = CellOptions(seed=3, udp_base=UDP_BASE, zenoh_port=free_port(), operator_ack=False,
+                       score=False)
     session = valves = truth = None
-    try:
-        start("plant", ["-m", "appliances.plant", "--listen", zenoh_ep, "--no-frames",
-                        "--seed", "3", "--duration", "120"])
-        start("cn_camera", ["-m", "appliances.cn_camera", "--transport", "udp", "--udp-base",
-                            UDP_BASE, "--members", "240,1", "--cycle-us", str(CYCLE_US),
-                            "--zenoh-connect", zenoh_ep, "--duration", "120",
-                            "--status-file", str(run / "cn_camera.status.json")])
-        start("mn_panel", [str(ROOT / "tests/cn_camera_node/mn_observer.py"), "--transport",
-                           "udp", "--udp-base", UDP_BASE, "--cycle-us", str(CYCLE_US),
-                           "--pres-timeout-us", str(PRES_TIMEOUT_US), "--duration", "120",
-                           "--control", str(run / "mn_panel.sock"), "--out",
-                           str(run / "pres.txt"), "--status-file",
-                           str(run / "mn_panel.status.json")])
-        # the cell is up when the MN has CN 1 OPERATIONAL and the camera filters events
-        end = time.monotonic() + 90
-        while time.monotonic() < end:
-            for name, p in procs.items():
-                assert p.poll() is None, f"{name} exited: {(run / f'{name}.log').read_text()}"
-            mn = read_json(run / "mn_panel.status.json")
-            app = read_json(run / "cn_camera.app.json")
-            if (mn.get("cns", {}).get("1", {}).get("state") == "OPERATIONAL"
-                    and app.get("batches", 0) > 100 and (run / "mn_panel.sock").exists()):
-                break
-            time.sleep(0.2)
-        else:
-            pytest.fail("cell not up in 90 s: " + json.dumps(read_json(run / "mn_panel.status.json")))
-        # our session joins the running plant (zenoh's connect retries back off: opening it
-        # before the plant listens could connect it seconds late)
-        session = bus.client_session(connect=[zenoh_ep], listen=[])
-        truth = bus.BusSubscriber(session, Key.TRUTH, maxsize=100_000)
-        valves = Valves(session, "loop", "low")
-        end = time.monotonic() + 30
-        while truth.stats.received < 10 and time.monotonic() < end:
-            time.sleep(0.05)
-        assert truth.stats.received >= 10, "no ground truth from the plant"
-        valves.start()  # the ball starts along the loop now
-        yield run, truth, procs
-    finally:
-        if valves is not None and valves.is_alive():
-            valves.stop()
-        if truth is not None:
-            truth.close()
-        if session is not None:
-            session.close()
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs.values():
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+    with Cell(str(run), "udp", CYCLE_US, appliances=("plant", "cn_camera", "mn_panel"),
+              options=opts, stand_ins={"mn_panel": observer(run)},
+              extra_args={"plant": ["--no-frames"], "cn_camera": ["--members", "240,1"]}) as c:
+        try:
+            # the cell is up when the MN has CN 1 OPERATIONAL and the camera filters events
+            def up() -> bool:
+                dead = c.failed()
+                assert not dead, f"{dead[0].name} exited: {dead[0].log_tail(40)}"
+                mn = read_json(run / "mn_panel.status.json")
+                return (mn.get("cns", {}).get("1", {}).get("state") == "OPERATIONAL"
+                        and read_json(run / "cn_camera.app.json").get("batches", 0) > 100
+                        and (run / "mn_panel.sock").exists())
+
+            wait_for(up, 90, "CN 1 OPERATIONAL at the MN and the camera filtering", step=0.2)
+            # our session joins the running plant (zenoh's connect retries back off: opening it
+            # before the plant listens could connect it seconds late)
+            zenoh_ep = c.settings["plant"].zenoh_listen[0]
+            session = bus.client_session(connect=[zenoh_ep], listen=[])
+            truth = bus.BusSubscriber(session, Key.TRUTH, maxsize=100_000)
+            valves = Valves(session, "loop", "low")
+            assert eventually(lambda: truth.stats.received >= 10, 30, 0.05), \
+                "no ground truth from the plant"
+            valves.start()  # the ball starts along the loop now
+            yield run, truth, {n: p.popen for n, p in c.procs.items()}
+        finally:
+            if valves is not None and valves.is_alive():
+                valves.stop()
+            if truth is not None:
+                truth.close()
+            if session is not None:
+                session.close()
 
 
 def truth_px(truth_msgs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

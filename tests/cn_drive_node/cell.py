@@ -8,8 +8,6 @@ at the MN -> both axes at zero speed; plus valves closed in the plant's truth.
 from __future__ import annotations
 
 import json
-import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -21,40 +19,40 @@ import click
 
 from appliances.common import bus
 from epl.device import MnAppHooks, MnDevice
-from epl.dll.mn import CnSpec, ManagingNode, MnConfig
+from epl.dll.mn import CnSpec, MnConfig
 from epl.runtime.process import open_node_transport
+from eplcell.cell import Cell
+from eplcell.topology import CellOptions
 from tests.cn_drive_node.harness import Panel, mn_dictionary, sine
+from tests.helpers import free_port, wait_for
 
 UDP_BASE = "127.0.12.0"
-MEMBERS = "240,2,3"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Cell:
-    """Start with `with Cell(tmp) as cell:`; every process is stopped on exit."""
+class DriveCell:
+    """Start with `with DriveCell(tmp) as cell:`; every process is stopped on exit. The
+    processes are an :class:`eplcell.cell.Cell` (plant, cn_drive, cn_io); the MN runs here."""
 
     def __init__(self, run_dir: Path, cycle_us: int = 1000, seed: int = 5) -> None:
         self.dir = Path(run_dir)
         self.cycle_us = cycle_us
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.seed = seed
-        self.procs: dict[str, subprocess.Popen] = {}
+        opts = CellOptions(seed=seed, udp_base=UDP_BASE, zenoh_port=free_port(),
+                           operator_ack=False, score=False)
+        members = ["--members", "240,2,3"]
+        self.cell = Cell(str(self.dir), "udp", cycle_us, options=opts,
+                         appliances=("plant", "cn_drive", "cn_io"),
+                         extra_args={"plant": ["--no-frames"], "cn_drive": members,
+                                     "cn_io": members})
         self.stop = threading.Event()
         self.session = None
         self.truth: list = []
         self.button_cmds: list = []
 
-    def _spawn(self, name: str, argv: list[str]) -> None:
-        log = open(self.dir / f"{name}.log", "wb")
-        self.procs[name] = subprocess.Popen([sys.executable, "-m", *argv], stdout=log,
-                                            stderr=subprocess.STDOUT, cwd=os.getcwd())
+    @property
+    def endpoint(self) -> str:
+        return self.cell.settings["plant"].zenoh_listen[0]
 
-    def __enter__(self) -> "Cell":
+    def __enter__(self) -> "DriveCell":
         try:
             self._start()
         except BaseException:
@@ -63,13 +61,7 @@ class Cell:
         return self
 
     def _start(self) -> None:
-        self._spawn("plant", ["appliances.plant", "--listen", self.endpoint, "--seed",
-                              str(self.seed), "--no-frames"])
-        common = ["--transport", "udp", "--udp-base", UDP_BASE, "--members", MEMBERS,
-                  "--cycle-us", str(self.cycle_us), "--zenoh-connect", self.endpoint]
-        for name in ("cn_drive", "cn_io"):
-            self._spawn(name, [f"appliances.{name}", *common, "--status-file",
-                               str(self.dir / f"{name}.status.json")])
+        self.cell.start()
         self.session = bus.open_session(listen=[], connect=[self.endpoint])
         self.subs = [bus.BusSubscriber(self.session, bus.Key.TRUTH,
                                        lambda m: self.truth.append(m["truth"].copy())),
@@ -99,28 +91,17 @@ class Cell:
             for s in getattr(self, "subs", []):
                 s.close()
             self.session.close()
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs.values():
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        self.cell.stop()
 
     # -- helpers ------------------------------------------------------------------------------
     def wait(self, cond, timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if cond():
-                return
-            for name, p in self.procs.items():
-                if p.poll() is not None:
-                    raise AssertionError(f"{name} exited {p.returncode}: "
-                                         + (self.dir / f"{name}.log").read_text()[-2000:])
-            time.sleep(0.01)
-        raise AssertionError(f"not within {timeout} s: {what}")
+        def check() -> bool:
+            for p in self.cell.failed():
+                raise AssertionError(f"{p.name} exited {p.popen.returncode}: "
+                                     + p.log_path.read_text()[-2000:])
+            return bool(cond())
+
+        wait_for(check, timeout, what, step=0.01, transient=())
 
     def button(self, name: str, action: str) -> None:
         r = subprocess.run([sys.executable, "-m", "eplcell", "button", name, action, "--connect",
@@ -204,7 +185,7 @@ def main(runs: int, cycle_us: int, as_json: bool, run_dir: str) -> None:
     """E-stop latency of the emulated cell (real processes, UDP loopback)."""
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     results = []
-    with Cell(Path(run_dir), cycle_us) as cell:
+    with DriveCell(Path(run_dir), cycle_us) as cell:
         cell.start_running()
         for i in range(runs):
             results.append(cell.measure_estop())

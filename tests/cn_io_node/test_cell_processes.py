@@ -10,7 +10,7 @@ import pytest
 
 from appliances.cn_io.paths import ValveSequencer
 from appliances.cn_io import process_data as pd
-from tests.cn_drive_node.cell import Cell
+from tests.cn_drive_node.cell import DriveCell
 from tests.cn_drive_node.harness import sw_state
 from appliances.cn_drive.cia402 import State
 
@@ -19,7 +19,7 @@ CYCLE_US = 2000  # the shared 2-core host cannot hold 1 ms for 4 Python processe
 
 @pytest.mark.timeout(240)
 def test_paths_estop_and_restart_with_real_processes(tmp_path) -> None:
-    with Cell(tmp_path, CYCLE_US) as cell:
+    with DriveCell(tmp_path, CYCLE_US) as cell:
         cell.start_running(timeout=90)
         p = cell.panel
         # each of the paper's three paths, chosen by RPDO, runs on cn_io and moves the ball

@@ -1,4 +1,4 @@
-"""What the cell must do under faults (issue 11): the four appliances in namespaces, one fault
+"""What the cell must do under faults: the four appliances in namespaces, one fault
 each, checked against the MN's counters and log, the faults.log and the segment capture.
 
 The cycle is 5 ms with a 1.5 ms PRes timeout: the 2-core machine is shared and at 1 ms the
@@ -17,21 +17,12 @@ from epltools.analysis.table import PREQ, PRES, SOC, build
 from eplcell import faults as F
 from eplcell.faults.analysis import episode_figures
 from eplcell.cell import Cell, can_use_netns
+from tests.helpers import wait_for
 
 pytestmark = pytest.mark.skipif(can_use_netns() is not None,
                                 reason=f"needs root and ip netns: {can_use_netns()}")
 CYCLE_US = 5000
 MN_ARGS = ["--pres-timeout-us", "1500"]
-
-
-def wait_for(pred, timeout: float, what: str, step: float = 0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def cn_view(cell: Cell, n: int) -> dict:

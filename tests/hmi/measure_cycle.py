@@ -16,7 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tests.hmi.cell import HmiCell, read_json
+from tests.helpers import read_json
+from tests.hmi.cell import HmiCell
 from tests.hmi.test_browser import CHROMIUM, FLAGS
 
 
@@ -32,7 +33,7 @@ def main(window: float = 20.0, pairs: int = 2) -> None:
     from playwright.sync_api import sync_playwright
 
     run = Path(tempfile.mkdtemp(prefix="hmi-measure-"))
-    with HmiCell(run, duration=window * 2 * pairs + 150) as cell, sync_playwright() as p:
+    with HmiCell(run) as cell, sync_playwright() as p:
         cell.wait_operational(120)
         time.sleep(3)
         for i in range(2 * pairs):

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from epl.runtime.control import request
-from tests.hmi.cell import HmiCell, wait_for
+from tests.hmi.cell import HmiCell
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -58,7 +58,7 @@ def dd(page, label: str) -> str:
 
 @pytest.mark.timeout(240)
 def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
-    with HmiCell(tmp_path, duration=200) as cell, pw.sync_playwright() as p:
+    with HmiCell(tmp_path) as cell, pw.sync_playwright() as p:
         cell.wait_operational(120)
         browser = p.chromium.launch(executable_path=CHROMIUM if os.path.exists(CHROMIUM)
                                     else shutil.which("chromium"), args=FLAGS)

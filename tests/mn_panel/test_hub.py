@@ -26,20 +26,12 @@ from appliances.mn_panel.objects import Source, cmd_key, status_key
 from epl.device import CnDevice, MnDevice
 from epl.clock import now_ns
 from epl.dll.cn import CnConfig, ControlledNode
-from epl.dll.mn import ManagingNode, MnConfig
+from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od, identity_from_od
 from epl.transport.memory import MemoryHub
+from tests.helpers import wait_for
 
 CYCLE_US = 4000  # in-process threads share the GIL: a relaxed cycle (as tests/cn_drive_node)
-
-
-def wait_for(pred, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Segment:

@@ -6,7 +6,6 @@ IK target, PReq stamp, status); the enable chain with the real CN applications i
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -19,27 +18,9 @@ from appliances.common.modbus_map import RESULT, BlobStatus
 from appliances.mn_panel.objects import Source, cmd_key, status_key
 from epl.clock import now_ns
 from epl.runtime.control import request
+from tests.helpers import free_port, wait_for
 
 BASE = "127.0.13.0"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        try:
-            v = pred()
-        except (OSError, ValueError, KeyError):
-            v = None
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def sdo(sock: Path, op: str, key: tuple[int, int], data: bytes | None = None) -> dict:

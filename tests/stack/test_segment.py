@@ -14,19 +14,10 @@ import epl
 from epl.constants import NMTState
 from epltools.pcap import read_pcap
 from eplcell.cell import Cell, can_use_netns
+from tests.helpers import wait_for
 
 pytestmark = pytest.mark.skipif(can_use_netns() is not None,
                                 reason=f"needs root and ip netns: {can_use_netns()}")
-
-
-def wait_for(pred, timeout: float, what: str, step: float = 0.1):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def all_operational(cell: Cell) -> bool:

@@ -15,6 +15,7 @@ from appliances.mn_panel.modbus_server import VisionModbusServer
 from appliances.vision_pc.modbus_client import Backoff, PanelLink, result_registers
 from appliances.vision_pc.pipeline import BlobResult, PipelineParams
 from epl.clock import now_ns
+from tests.helpers import eventually
 
 
 def _ok(x=123.45, y=67.89, status=BlobStatus.OK) -> BlobResult:
@@ -25,15 +26,6 @@ def _client(srv: VisionModbusServer) -> ModbusTcpClient:
     c = ModbusTcpClient("127.0.0.1", port=srv.port, timeout=2, retries=0)
     assert c.connect()
     return c
-
-
-def _wait(pred, timeout=3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_map_codec_round_trip_and_docs_table() -> None:
@@ -138,7 +130,7 @@ def test_several_clients(server: VisionModbusServer) -> None:
     try:
         for i, link in enumerate(links):
             link.exchange(_ok(x=10.0 * (i + 1)), i, now_ns())
-        assert _wait(lambda: server.stats.max_clients == 5)
+        assert eventually(lambda: server.stats.max_clients == 5)
         assert server.latest_position().x_mm == pytest.approx(30.0)
         for r in readers:
             assert PARAMS.unpack_raw(r.read_holding_registers(PARAMS.address, count=PARAMS.count).registers)[
@@ -146,7 +138,7 @@ def test_several_clients(server: VisionModbusServer) -> None:
     finally:
         for x in links + readers:
             x.close()
-    assert _wait(lambda: server.stats.clients == 0)
+    assert eventually(lambda: server.stats.clients == 0)
 
 
 def test_reconnect_with_backoff() -> None:
@@ -168,9 +160,9 @@ def test_reconnect_with_backoff() -> None:
         assert 2 <= st.connect_failures <= 6, st  # 0.05, 0.1, 0.2, 0.4, 0.4 … not 100 tries
         assert st.skipped > 50
         srv2 = VisionModbusServer("127.0.0.1", port).start()  # the panel comes back on its port
-        assert _wait(lambda: (link.exchange(_ok(x=77.0), 3, now_ns()), link.connected)[1], 3.0)
+        assert eventually(lambda: (link.exchange(_ok(x=77.0), 3, now_ns()), link.connected)[1], 3.0)
         assert link.stats.connects == 2
-        assert _wait(lambda: srv2.latest_position() is not None)
+        assert eventually(lambda: srv2.latest_position() is not None)
         assert srv2.latest_position().x_mm == pytest.approx(77.0)
     finally:
         link.close()

@@ -16,22 +16,15 @@ from appliances.common.bus import Key
 from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.modbus_server import VisionModbusServer
 from epl.clock import now_ns
+from tests.helpers import free_port
 
 from .conftest import plant_run, truth_at
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.timeout(60)
 def test_vision_pc_process_end_to_end(server: VisionModbusServer, tmp_path) -> None:
     frames, truth = plant_run("line_x", "medium", 1.0)
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     session = bus.open_session(listen=[ep])
     status = tmp_path / "vision_pc.status.json"
     proc = subprocess.Popen([sys.executable, "-m", "appliances.vision_pc", "--connect", ep,

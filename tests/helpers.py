@@ -1,0 +1,75 @@
+"""Helpers every test package shares: waiting for a condition, free ports, files that other
+processes write, stopping a process. Import them from here (``from tests.helpers import ...``)."""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+T = TypeVar("T")
+#: the repository root (the tests' processes run with it on PYTHONPATH)
+ROOT = Path(__file__).resolve().parents[1]
+#: errors a condition may raise while another process is still writing what it reads
+TRANSIENT = (OSError, ValueError, KeyError, TypeError)
+
+
+def wait_for(pred: Callable[[], T], timeout: float, what: str, step: float = 0.05,
+             transient: tuple[type[BaseException], ...] = TRANSIENT) -> T:
+    """The first true value of ``pred()`` within ``timeout`` s (``transient`` errors count as
+    not yet); AssertionError naming ``what`` when there is none."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            v = pred()
+        except transient:
+            v = None
+        if v:
+            return v
+        if time.monotonic() >= end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(step)
+
+
+def eventually(pred: Callable[[], object], timeout: float = 3.0, step: float = 0.01) -> bool:
+    """Whether ``pred()`` becomes true within ``timeout`` s (for ``assert eventually(...)``)."""
+    try:
+        wait_for(pred, timeout, "", step, ())
+    except AssertionError:
+        return False
+    return True
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """A JSON file another process writes; {} while it is absent or half written."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment of a child process that runs this checkout's code."""
+    return {**os.environ, "PYTHONPATH": str(ROOT), **extra}
+
+
+def stop_process(p: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL after ``timeout`` s; reaped either way."""
+    if p.poll() is None:
+        p.terminate()
+    try:
+        p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5)
