@@ -39,7 +39,7 @@ class NodeId(IntEnum):
     BROADCAST = 0xFF  # 255, C_ADR_BROADCAST
 
 
-#: the cell's nodes (../shared/CELL.md §1)
+#: the cell's nodes (docs/DESIGN.md, "Hosts and links")
 NODE_MN = 240
 NODE_CAMERA = 1
 NODE_DRIVE = 2

@@ -31,7 +31,7 @@ from epl.od import Access, DataType, Entry, ObjectDictionary, Var, array, record
 T = DataType
 RO, RW, CONST = Access.RO, Access.RW, Access.CONST
 
-#: NMT_CycleLen_U32 of the emulated cell, µs (CELL.md §3)
+#: NMT_CycleLen_U32 of the emulated cell, µs (docs/DESIGN.md, "Timing")
 CYCLE_LEN_US = 1000
 #: Threshold_U32 of the loss counters. DS 301's default 15 drops a node after the second
 #: consecutive loss (+8 each); the cell uses 96 (12 losses) so that a 5-10 ms stall of these
@@ -39,7 +39,8 @@ CYCLE_LEN_US = 1000
 CELL_LOSS_THRESHOLD = 96
 #: DS 301 default of the Threshold_U32 entries, for a standard-conformant configuration
 DS301_LOSS_THRESHOLD = 15
-#: NMT_MNCNPResTimeout_AU32 of the cell, ns: a Python CN answers in ~50-200 µs (CELL.md §3)
+#: NMT_MNCNPResTimeout_AU32 of the cell, ns: a Python CN answers in ~50-200 µs
+#: (docs/DESIGN.md, "Timing")
 CELL_PRES_TIMEOUT_NS = 400_000
 #: DLL_LossOfFrameTolerance_U32 (ns): DS 301 default
 LOSS_OF_FRAME_TOLERANCE_NS = 100_000

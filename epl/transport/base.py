@@ -1,4 +1,4 @@
-"""The one narrow interface every POWERLINK transport offers (STYLE.md lesson 6).
+"""The one narrow interface every POWERLINK transport offers (docs/DESIGN.md, "Layers").
 
 A transport moves the bytes of one POWERLINK frame, starting at its MessageType octet (what follows
 the Ethernet header, or what a POWERLINK/UDP datagram carries). It knows nothing of the codec.
@@ -95,7 +95,7 @@ class Received:
 
 @dataclass(slots=True)
 class TransportCounters:
-    """What a transport moved and what it dropped; observable by anyone (STYLE.md lesson 5)."""
+    """What a transport moved and what it dropped; observable by anyone."""
 
     sent_frames: int = 0
     sent_bytes: int = 0

@@ -47,7 +47,7 @@ from epl.transport.raw import (
 MIN_EPL_DATAGRAM = 46
 #: default loopback base: node N is base + N
 DEFAULT_BASE = "127.0.1.0"
-#: the cell's POWERLINK nodes (CELL.md §1)
+#: the cell's POWERLINK nodes (docs/DESIGN.md, "Hosts and links")
 CELL_NODES: tuple[int, ...] = (NODE_MN, NODE_CAMERA, NODE_DRIVE, NODE_IO)
 
 
