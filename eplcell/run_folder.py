@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from epltools.netns import pid_alive as alive
+
 #: where `eplcell up` puts run folders; ``current`` there links to the latest one
 RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
 
@@ -41,20 +43,6 @@ def child_env() -> dict[str, str]:
 
 class RunFolderError(RuntimeError):
     """A folder that is not (or no longer) a cell's run folder; the message is one line."""
-
-
-def alive(pid: int) -> bool:
-    """The process exists and has not exited (a zombie, not yet reaped, is not alive)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def read_json(path: str | os.PathLike) -> dict | None:

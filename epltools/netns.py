@@ -38,6 +38,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 from epl.constants import NODE_CAMERA, NODE_DRIVE, NODE_IO, NODE_MN
@@ -154,14 +155,18 @@ def _remove_netns(names: Iterable[str]) -> None:
         _ip(["-force"], (f"netns delete {n}" for n in names), check=False)
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """The process exists and has not exited (a zombie, not yet reaped, is not alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def cleanup_stale(prefix: str = DEFAULT_PREFIX, *, force: bool = False) -> list[str]:
@@ -175,7 +180,7 @@ def cleanup_stale(prefix: str = DEFAULT_PREFIX, *, force: bool = False) -> list[
         if head or not sep:
             continue
         pid = rest.split("-", 1)[0]
-        if force or not pid.isdigit() or not _pid_alive(int(pid)):
+        if force or not pid.isdigit() or not pid_alive(int(pid)):
             stale.append(name)
     _remove_netns(stale)
     return stale

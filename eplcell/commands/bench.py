@@ -5,9 +5,9 @@ they measure.
 """
 from __future__ import annotations
 
-import importlib
-
 import click
+
+from eplcell.cli import LazyGroup
 
 #: benchmark name -> module defining a click command `command`
 BENCHES: dict[str, str] = {
@@ -25,13 +25,8 @@ BENCHES: dict[str, str] = {
 }
 
 
-class _LazyBench(click.Group):
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted(BENCHES)
-
-    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        module = BENCHES.get(name)
-        return importlib.import_module(module).command if module else None
+class _LazyBench(LazyGroup):
+    modules = BENCHES
 
 
 @click.group(cls=_LazyBench)

@@ -167,22 +167,19 @@ def link_cmd(node, how, for_s, run_dir) -> None:
     _apply(_run(run_dir), F.FaultSpec("link", node, link_how=how), for_s)
 
 
-@command.command("stop")
-@click.argument("node")
-@_for
-@_run_dir
-def stop_cmd(node, for_s, run_dir) -> None:
-    """SIGSTOP NODE's appliance (a hung device); SIGCONT at the end."""
-    _apply(_run(run_dir), F.FaultSpec("stop", node), for_s)
+def _process_fault(kind: str, help_text: str) -> None:
+    """`eplcell fault stop|kill NODE [--for S]`: a fault on the appliance's process."""
+
+    @command.command(kind, help=help_text)
+    @click.argument("node")
+    @_for
+    @_run_dir
+    def cmd(node, for_s, run_dir) -> None:
+        _apply(_run(run_dir), F.FaultSpec(kind, node), for_s)
 
 
-@command.command("kill")
-@click.argument("node")
-@_for
-@_run_dir
-def kill_cmd(node, for_s, run_dir) -> None:
-    """SIGKILL NODE's appliance; started again from its argv at the end."""
-    _apply(_run(run_dir), F.FaultSpec("kill", node), for_s)
+_process_fault("stop", "SIGSTOP NODE's appliance (a hung device); SIGCONT at the end.")
+_process_fault("kill", "SIGKILL NODE's appliance; started again from its argv at the end.")
 
 
 @command.command("restart")

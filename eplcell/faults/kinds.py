@@ -31,8 +31,9 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from eplcell.faults.errors import FaultError
 from eplcell.faults.target import NodeRef, RunCell
@@ -44,27 +45,41 @@ LINK_KINDS = frozenset({"impair", "link"})
 DIVERTED_PROTOCOLS = (0x88AB, 0x0800, 0x0806)
 
 
+def _percent() -> Any:
+    """A share of the frames, 0..100 %."""
+    return field(default=0.0, metadata={"unit": "%", "max": 100.0})
+
+
+def _millis() -> Any:
+    """A time, 0..10 000 ms."""
+    return field(default=0.0, metadata={"unit": "ms", "max": 10_000.0})
+
+
 @dataclass(frozen=True)
 class Impairment:
-    """netem-like link impairment; percentages 0..100, times in ms."""
+    """netem-like link impairment; each figure has its unit and range in its field."""
 
-    loss: float = 0.0
-    delay_ms: float = 0.0
-    jitter_ms: float = 0.0
-    corrupt: float = 0.0
-    duplicate: float = 0.0
-    reorder: float = 0.0
+    #: frames dropped, each on its own
+    loss: float = _percent()
+    #: every frame held this long, ± a uniform jitter
+    delay_ms: float = _millis()
+    jitter_ms: float = _millis()
+    #: frames with one bit flipped in their POWERLINK part
+    corrupt: float = _percent()
+    #: frames sent twice
+    duplicate: float = _percent()
+    #: frames sent at once, overtaking the delayed ones (needs a delay)
+    reorder: float = _percent()
     #: "from": frames the node sends; "to": frames it receives; "both"
     direction: str = "both"
+    #: seeds the random choices (None: a new run each time)
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("loss", "corrupt", "duplicate", "reorder"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 100.0:
-                raise FaultError(f"{name} must be 0..100 %, got {v}")
-        if self.delay_ms < 0 or self.jitter_ms < 0 or self.delay_ms > 10_000:
-            raise FaultError("delay and jitter must be 0..10000 ms")
+        for f in fields(self):
+            if "unit" in f.metadata and not 0.0 <= getattr(self, f.name) <= f.metadata["max"]:
+                raise FaultError(f"{f.name} must be 0..{f.metadata['max']:g} "
+                                 f"{f.metadata['unit']}, got {getattr(self, f.name)}")
         if self.reorder and not self.delay_ms:
             raise FaultError("reorder needs a delay (as in netem: reordered frames skip it)")
         if self.direction not in ("from", "to", "both"):

@@ -16,19 +16,8 @@ import numpy as np
 
 from epl import frames as F
 from epltools.analysis.link import LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2
-from epl.constants import (
-    ETH_MIN_FRAME,
-    ETHERTYPE_EPL,
-    MAC_ASND,
-    MAC_PRES,
-    MAC_SOA,
-    MAC_SOC,
-    NODE_MN,
-    UDP_PORT_EPL,
-    NMTCommandId,
-    NMTState,
-    RequestedServiceId,
-)
+from epl.constants import (ETH_MIN_FRAME, ETHERTYPE_EPL, MAC_ASND, MAC_PRES, MAC_SOA, MAC_SOC,
+                           NODE_MN, UDP_PORT_EPL, NMTCommandId, NMTState, RequestedServiceId)
 
 MISSING = -1  # in pres_latency_ns: the CN does not answer that PReq
 

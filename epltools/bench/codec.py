@@ -20,19 +20,8 @@ import click
 
 import epl
 from epl.constants import NMTCommandId, RequestedServiceId, SdoCommandId
-from epl.frames import (
-    ErrorEntry,
-    IdentResponse,
-    NMTCommand,
-    PReq,
-    PRes,
-    Sdo,
-    SdoCommand,
-    SoA,
-    SoC,
-    StatusResponse,
-    node_list_to_bits,
-)
+from epl.frames import (ErrorEntry, IdentResponse, NMTCommand, PReq, PRes, Sdo, SdoCommand, SoA,
+                        SoC, StatusResponse, node_list_to_bits)
 
 CYCLIC = ("SoC", "PReq", "PRes", "SoA")
 TARGET_US = 2.0

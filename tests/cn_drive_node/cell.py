@@ -29,39 +29,30 @@ from tests.helpers import free_port, wait_for
 UDP_BASE = "127.0.12.0"
 
 
-class DriveCell:
+class DriveCell(Cell):
     """Start with `with DriveCell(tmp) as cell:`; every process is stopped on exit. The
-    processes are an :class:`eplcell.cell.Cell` (plant, cn_drive, cn_io); the MN runs here."""
+    processes (plant, cn_drive, cn_io) are the cell's; the MN runs here, in a thread."""
 
     def __init__(self, run_dir: Path, cycle_us: int = 1000, seed: int = 5) -> None:
-        self.dir = Path(run_dir)
-        self.cycle_us = cycle_us
         opts = CellOptions(seed=seed, udp_base=UDP_BASE, zenoh_port=free_port(),
                            operator_ack=False, score=False)
         members = ["--members", "240,2,3"]
-        self.cell = Cell(str(self.dir), "udp", cycle_us, options=opts,
+        super().__init__(str(run_dir), "udp", cycle_us, options=opts,
                          appliances=("plant", "cn_drive", "cn_io"),
                          extra_args={"plant": ["--no-frames"], "cn_drive": members,
                                      "cn_io": members})
-        self.stop = threading.Event()
+        self.dir = self.run_dir
+        self.halt = threading.Event()
         self.session = None
         self.truth: list = []
         self.button_cmds: list = []
 
     @property
     def endpoint(self) -> str:
-        return self.cell.settings["plant"].zenoh_listen[0]
+        return self.settings["plant"].zenoh_listen[0]
 
-    def __enter__(self) -> "DriveCell":
-        try:
-            self._start()
-        except BaseException:
-            self.__exit__()
-            raise
-        return self
-
-    def _start(self) -> None:
-        self.cell.start()
+    def start(self) -> None:
+        super().start()
         self.session = bus.open_session(listen=[], connect=[self.endpoint])
         self.subs = [bus.BusSubscriber(self.session, bus.Key.TRUTH,
                                        lambda m: self.truth.append(m["truth"].copy())),
@@ -78,25 +69,27 @@ class DriveCell:
             MnConfig(cycle_us=self.cycle_us), od,
             MnAppHooks(on_process_data=self.panel.on_cycle))
         self.mn = self.binding.mn
-        self.mn_thread = threading.Thread(target=self.mn.run, args=(self.stop.is_set,),
+        self.mn_thread = threading.Thread(target=self.mn.run, args=(self.halt.is_set,),
                                           daemon=True)
         self.mn_thread.start()
 
-    def __exit__(self, *exc: object) -> None:
-        self.stop.set()
-        if hasattr(self, "mn_thread"):
-            self.mn_thread.join(5)
+    def stop(self) -> None:
+        self.halt.set()
+        mn_thread = self.__dict__.pop("mn_thread", None)
+        if mn_thread is not None:
+            mn_thread.join(5)
             self.mn.t.close()
         if self.session is not None:
             for s in getattr(self, "subs", []):
                 s.close()
             self.session.close()
-        self.cell.stop()
+            self.session = None
+        super().stop()
 
     # -- helpers ------------------------------------------------------------------------------
     def wait(self, cond, timeout: float, what: str) -> None:
         def check() -> bool:
-            for p in self.cell.failed():
+            for p in self.failed():
                 raise AssertionError(f"{p.name} exited {p.popen.returncode}: "
                                      + p.log_path.read_text()[-2000:])
             return bool(cond())

@@ -14,21 +14,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from epl.constants import NMTCommandId, RequestedServiceId, SdoCommandId, SdoSegmentation
-from epl.frames import (
-    MAX_ERROR_ENTRIES,
-    MAX_PDO_PAYLOAD,
-    ErrorEntry,
-    IdentResponse,
-    NMTCommand,
-    NMTRequest,
-    PReq,
-    PRes,
-    Sdo,
-    SdoCommand,
-    SoA,
-    SoC,
-    StatusResponse,
-)
+from epl.frames import (MAX_ERROR_ENTRIES, MAX_PDO_PAYLOAD, ErrorEntry, IdentResponse, NMTCommand,
+                        NMTRequest, PReq, PRes, Sdo, SdoCommand, SoA, SoC, StatusResponse)
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)

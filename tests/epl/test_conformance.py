@@ -23,19 +23,8 @@ from scapy.layers.inet import IP, UDP
 from scapy.layers.l2 import Ether
 
 import epl
-from epl.constants import (
-    ETH_MIN_FRAME,
-    ETHERTYPE_EPL,
-    MAC_ASND,
-    MAC_PRES,
-    MAC_SOA,
-    MAC_SOC,
-    UDP_PORT_EPL,
-    NMTCommandId,
-    SdoAbortCode,
-    SdoCommandId,
-    SdoSegmentation,
-)
+from epl.constants import (ETH_MIN_FRAME, ETHERTYPE_EPL, MAC_ASND, MAC_PRES, MAC_SOA, MAC_SOC,
+                           UDP_PORT_EPL, NMTCommandId, SdoAbortCode, SdoCommandId, SdoSegmentation)
 from epl.frames import encode_padded, IdentResponse, NMTCommand, PReq, PRes, Sdo, SdoCommand, SoA, SoC
 from epltools.pcap import PcapWriter
 from tests.epl import frame_strategies as fs

@@ -7,28 +7,10 @@ from __future__ import annotations
 import pytest
 
 import epl
-from epl.constants import (
-    NMTCommandId,
-    RequestedServiceId,
-    SdoAbortCode,
-    SdoCommandId,
-    SdoSegmentation,
-)
-from epl.frames import (
-    ErrorEntry,
-    IdentResponse,
-    NMTCommand,
-    NMTRequest,
-    PReq,
-    PRes,
-    Sdo,
-    SdoCommand,
-    SoA,
-    SoC,
-    StatusResponse,
-    encode_padded,
-    node_list_to_bits,
-)
+from epl.constants import (NMTCommandId, RequestedServiceId, SdoAbortCode, SdoCommandId,
+                           SdoSegmentation)
+from epl.frames import (ErrorEntry, IdentResponse, NMTCommand, NMTRequest, PReq, PRes, Sdo,
+                        SdoCommand, SoA, SoC, StatusResponse, encode_padded, node_list_to_bits)
 
 
 def h(*groups: str) -> bytes:

@@ -15,7 +15,7 @@ from epltools.analysis.capture import read_capture
 from epltools.analysis.link import locate
 from epltools.analysis.table import PREQ, PRES, SOC, build
 from eplcell import faults as F
-from eplcell.faults.analysis import episode_figures
+from eplcell.faults.analysis import EpisodeFigures, episode_figures
 from eplcell.cell import Cell, can_use_netns
 from tests.helpers import wait_for
 
@@ -67,11 +67,22 @@ def check_capture_holds_what_nodes_got(cell: Cell, final: dict) -> None:
         assert c["preq_received"] <= int(((tb.mt == PREQ) & (tb.dst == n)).sum())
 
 
+def before_fault(cell: Cell, n: int) -> tuple[F.RunCell, dict, int]:
+    """The run, the MN's view of CN n and the MN's pid before a fault."""
+    return F.RunCell.load(cell.run_dir), cn_view(cell, n), cell.procs["mn_panel"].popen.pid
+
+
+def after_stop(cell: Cell) -> tuple[dict, EpisodeFigures]:
+    """Stop the cell; its nodes' final statuses and the one fault's figures from the capture."""
+    cell.stop()
+    final = cell.statuses()
+    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    return final, fig
+
+
 @pytest.mark.timeout(90)
 def test_loss_on_the_drive_link(cell: Cell) -> None:
-    run = F.RunCell.load(cell.run_dir)
-    before = cn_view(cell, 2)
-    mn_pid = cell.procs["mn_panel"].popen.pid
+    run, before, mn_pid = before_fault(cell, 2)
     with F.fault(run, F.FaultSpec("impair", "cn_drive", F.Impairment(loss=5, seed=11))) as rec:
         time.sleep(10)
     ended = [r for r in F.read_log(cell.run_dir) if r["id"] == rec["id"]]
@@ -87,9 +98,7 @@ def test_loss_on_the_drive_link(cell: Cell) -> None:
     if after["lost"] > before["lost"]:
         assert "CN 2 lost: loss of PRes" in cell.procs["mn_panel"].log_path.read_text()
     assert cell.procs["mn_panel"].popen.pid == mn_pid and not cell.failed()
-    cell.stop()
-    final = cell.statuses()
-    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    final, fig = after_stop(cell)
     # 5 % of the PReq (to) and 5 % of the PRes (from) are lost: ~10 % missing at the bridge
     # counts only the PRes side plus the PRes never asked for
     assert fig.preq > 1000
@@ -99,9 +108,7 @@ def test_loss_on_the_drive_link(cell: Cell) -> None:
 
 @pytest.mark.timeout(90)
 def test_camera_cable_pulled_for_2_s(cell: Cell) -> None:
-    run = F.RunCell.load(cell.run_dir)
-    before = cn_view(cell, 1)
-    mn_pid = cell.procs["mn_panel"].popen.pid
+    run, before, mn_pid = before_fault(cell, 1)
     io_before = cn_view(cell, 3)["pres_received"]
     with F.fault(run, F.FaultSpec("link", "cn_camera")):
         wait_for(lambda: cn_view(cell, 1)["lost"] > before["lost"], 2.5, "the MN to drop CN 1")
@@ -111,9 +118,7 @@ def test_camera_cable_pulled_for_2_s(cell: Cell) -> None:
     assert cell.procs["mn_panel"].popen.pid == mn_pid  # rejoined without an MN restart
     assert cell.procs["cn_camera"].popen.poll() is None and not cell.failed()
     assert cn_view(cell, 3)["pres_received"] > io_before + 50  # the others kept cycling
-    cell.stop()
-    final = cell.statuses()
-    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    final, fig = after_stop(cell)
     # loss-of-PRes threshold 96, +8 per miss: dropped on the 12th missed PRes (fewer if the
     # counter was not back at zero from earlier misses)
     assert fig.detected_cycles is not None and 1 <= fig.detected_cycles <= 14
@@ -124,9 +129,7 @@ def test_camera_cable_pulled_for_2_s(cell: Cell) -> None:
 
 @pytest.mark.timeout(90)
 def test_drive_killed_and_restarted(cell: Cell) -> None:
-    run = F.RunCell.load(cell.run_dir)
-    before = cn_view(cell, 2)
-    mn_pid = cell.procs["mn_panel"].popen.pid
+    run, before, mn_pid = before_fault(cell, 2)
     old_pid = run.pid("cn_drive")
     rec = F.inject(run, F.FaultSpec("kill", 2))
     wait_for(lambda: cn_view(cell, 2)["lost"] > before["lost"], 10, "the MN to drop CN 2")
@@ -137,7 +140,6 @@ def test_drive_killed_and_restarted(cell: Cell) -> None:
     wait_for(lambda: operational(cell, "cn_drive", 2), 25, "the restarted drive OPERATIONAL")
     assert "CN 2 lost: loss of PRes" in cell.procs["mn_panel"].log_path.read_text()
     assert cell.procs["mn_panel"].popen.pid == mn_pid and not cell.failed()
-    cell.stop()
-    (fig,) = episode_figures(cell.capture_path, F.read_log(cell.run_dir), CYCLE_US)
+    _, fig = after_stop(cell)
     assert fig.detected_cycles is not None and 1 <= fig.detected_cycles <= 14
     assert fig.recovered_ms is not None  # it came back after the end

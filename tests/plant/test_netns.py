@@ -12,6 +12,8 @@ import textwrap
 
 import pytest
 
+from tests.helpers import stop_process
+
 pytestmark = pytest.mark.netns
 
 SUBSCRIBER = textwrap.dedent("""
@@ -79,9 +81,4 @@ def test_event_stream_crosses_namespaces_without_gaps(two_namespaces) -> None:
         assert st["gaps"] == 0 and st["reorders"] == 0 and st["malformed"] == 0, st
         assert st["events"] > 0
     finally:
-        plant.terminate()
-        try:
-            plant.wait(10)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            plant.wait()
+        stop_process(plant)

@@ -14,6 +14,7 @@ from appliances.cn_io.paths import ValveSequencer
 from appliances.common import bus
 from appliances.common.fivebar import FiveBarGeometry, inverse, table_to_robot
 from appliances.common.events import EventLabel
+from tests.helpers import stop_process
 
 
 @pytest.fixture
@@ -24,12 +25,7 @@ def plant_proc(endpoint: str):
     try:
         yield proc, endpoint
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
 
 
 def _cli(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:

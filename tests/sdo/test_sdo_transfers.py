@@ -158,25 +158,18 @@ def test_dropped_segment_triggers_error_response_and_resend():
     assert cycles * CYCLE_NS < 50_000_000  # recovered by the error response, not a timeout
 
 
-def test_duplicated_segment_is_ignored():
+@pytest.mark.parametrize("segmentation, action", [(G.SEGMENT, "dup"), (G.INITIATE, "hold")],
+                         ids=["duplicated segment ignored", "reordered segment recovered"])
+def test_duplicated_or_reordered_segment(segmentation, action):
     wire, od, server, client = setup()
     wire.fault, done = fault_on(lambda f: f.command is not None and f.src == 240
-                                and f.command.segmentation == G.SEGMENT, "dup")
+                                and f.command.segmentation == segmentation, action)
     f = client.write(1, 0x2000, 0, BLOB)
     wire.run(f)
     f.result()
     assert done and od.get(0x2000) == BLOB
-    assert server._peers[240].seq.counters.duplicates == 1
-
-
-def test_reordered_segment_is_recovered():
-    wire, od, server, client = setup()
-    wire.fault, done = fault_on(lambda f: f.command is not None and f.src == 240
-                                and f.command.segmentation == G.INITIATE, "hold")
-    f = client.write(1, 0x2000, 0, BLOB)
-    wire.run(f)
-    f.result()
-    assert done and od.get(0x2000) == BLOB
+    if action == "dup":
+        assert server._peers[240].seq.counters.duplicates == 1
 
 
 def test_lost_handshake_frames_are_repeated():
