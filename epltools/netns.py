@@ -192,7 +192,7 @@ def netns_unavailable_reason() -> str | None:
     if os.geteuid() != 0:
         return "network namespaces need root"
     if shutil.which("ip") is None:
-        return "iproute2 (ip) is not installed"
+        return "iproute2 (ip) is not installed (apt-get install iproute2)"
     cleanup_stale("eplprobe")
     probe = f"eplprobe-{os.getpid()}-{secrets.token_hex(3)}"
     try:

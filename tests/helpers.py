@@ -1,9 +1,11 @@
 """Helpers every test package shares: waiting for a condition, free ports, files that other
-processes write, stopping a process. Import them from here (``from tests.helpers import ...``)."""
+processes write, stopping a process, skipping with the install line when a tool is missing.
+Import them from here (``from tests.helpers import ...``)."""
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import time
@@ -11,9 +13,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
+import pytest
+
 T = TypeVar("T")
 #: the repository root (the tests' processes run with it on PYTHONPATH)
 ROOT = Path(__file__).resolve().parents[1]
+#: the one command that installs every tool the tests use (the README's second command runs it)
+SETUP_COMMAND = "scripts/setup-test-env"
 #: errors a condition may raise while another process is still writing what it reads
 TRANSIENT = (OSError, ValueError, KeyError, TypeError)
 
@@ -73,3 +79,35 @@ def stop_process(p: subprocess.Popen, timeout: float = 10.0) -> None:
     except subprocess.TimeoutExpired:
         p.kill()
         p.wait(5)
+
+
+def install_hint(package: str) -> str:
+    """Where a missing tool comes from: the set-up command, or its Debian package."""
+    return f"run {SETUP_COMMAND} as root (or: apt-get install {package})"
+
+
+def missing_tool(tool: str, package: str | None = None) -> str | None:
+    """None when ``tool`` is on PATH; else a skip reason that says how to install it."""
+    if shutil.which(tool):
+        return None
+    return f"{tool} is not installed: {install_hint(package or tool)}"
+
+
+def needs_tool(tool: str, package: str | None = None) -> pytest.MarkDecorator:
+    """A skip mark for a test (or ``pytestmark``) that runs ``tool``."""
+    reason = missing_tool(tool, package)
+    return pytest.mark.skipif(reason is not None, reason=reason or "")
+
+
+def require_tools(*tools: str | tuple[str, str]) -> None:
+    """Skip the running test unless every tool (a name, or (name, Debian package)) is there."""
+    for t in tools:
+        tool, package = (t, t) if isinstance(t, str) else t
+        reason = missing_tool(tool, package)
+        if reason:
+            pytest.skip(reason)
+
+
+def pip_hint(extra: str = "test") -> str:
+    """Where a missing Python package comes from."""
+    return f"run {SETUP_COMMAND} as root (or: pip install -e '.[{extra}]')"

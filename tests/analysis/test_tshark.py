@@ -2,7 +2,6 @@
 and a capture tshark itself wrote (pcapng) reads the same as our pcap."""
 from __future__ import annotations
 
-import shutil
 import subprocess
 
 import pytest
@@ -11,8 +10,9 @@ from epltools.analysis import analyse, synth
 from epltools.analysis.link import LINKTYPE_LINUX_SLL
 
 from .conftest import expected
+from tests.helpers import needs_tool, require_tools
 
-pytestmark = pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed")
+pytestmark = needs_tool("tshark")
 
 
 def _count(path, display_filter: str) -> int:
@@ -41,8 +41,7 @@ def test_tshark_decodes_udp_over_sll(tmp_path):
 
 
 def test_pcapng_written_by_tshark(tmp_path, cell_pcap):
-    if shutil.which("editcap") is None:
-        pytest.skip("editcap not installed")
+    require_tools(("editcap", "tshark"))
     ng = tmp_path / "cell.pcapng"
     subprocess.run(["editcap", "-F", "pcapng", cell_pcap, str(ng)], check=True, timeout=60)
     assert ng.read_bytes()[:4] == b"\n\r\r\n"

@@ -79,7 +79,8 @@ def base_tarball(log: Path) -> Path:
     if tar.exists():
         return tar
     if shutil.which("debootstrap") is None:
-        raise RuntimeError("debootstrap is not installed (apt-get install debootstrap)")
+        raise DockerUnavailable("debootstrap is not installed (scripts/setup-test-env, or "
+                                "apt-get install debootstrap)")
     CACHE_DIR.mkdir(parents=True, exist_ok=True)
     root = Path(tempfile.mkdtemp(prefix="rootfs-", dir=CACHE_DIR))
     try:
@@ -136,7 +137,8 @@ class Dockerd:
         missing = [b for b in ("dockerd", "nsenter", "ip") if shutil.which(b) is None]
         if missing or not self.docker:
             raise DockerUnavailable(f"not installed: {', '.join(missing or ['docker'])} "
-                                    "(apt-get install docker.io docker-compose)")
+                                    "(scripts/setup-test-env, or apt-get install docker.io "
+                                    "docker-compose)")
         netns.cleanup_stale(NETNS_PREFIX)  # leftovers of a killed run (and its dockerd)
         self.netns_name = f"{NETNS_PREFIX}-{os.getpid()}-{secrets.token_hex(2)}"
         run(["ip", "netns", "add", self.netns_name], timeout=10)

@@ -23,6 +23,7 @@ import pytest
 
 from epltools.pcap import read_pcap
 from tests.compose.dockerd import CACHE_DIR, Dockerd, DockerUnavailable, run
+from tests.helpers import install_hint, require_tools
 
 REPO = Path(__file__).resolve().parents[2]
 CONTEXT_PATHS = ("Dockerfile", ".dockerignore", "docker-compose.yml", "pyproject.toml",
@@ -51,7 +52,8 @@ def compose_command(d: Dockerd) -> list[str]:
         return [d.docker, "compose"]
     if shutil.which("docker-compose"):
         return ["docker-compose"]
-    pytest.skip("neither `docker compose` nor docker-compose is installed")
+    pytest.skip("neither `docker compose` nor docker-compose is installed: "
+                + install_hint("docker-compose"))
 
 
 def dependency_wheels(log: Path) -> Path:
@@ -127,6 +129,8 @@ def tshark(pcap: Path, *args: str) -> list[str]:
 
 @pytest.fixture
 def dockerd(tmp_path: Path):
+    # the base image is debootstrapped (cached afterwards)
+    require_tools("debootstrap", ("nsenter", "util-linux"), ("dockerd", "docker.io"))
     workdir = Path(__import__("tempfile").mkdtemp(prefix="eplcompose-"))  # short socket paths
     d = Dockerd(workdir, tmp_path / "docker.log")
     try:
@@ -144,8 +148,7 @@ def dockerd(tmp_path: Path):
 
 @pytest.mark.timeout(900)
 def test_compose_up_cell_operational_capture_decodes_down_clean(dockerd: Dockerd, tmp_path):
-    if shutil.which("tshark") is None:
-        pytest.skip("needs tshark")
+    require_tools("tshark")
     d, timings, t = dockerd, {}, time.monotonic()
     t_start = t
     compose = compose_command(d)

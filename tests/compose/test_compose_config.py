@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import install_hint, pip_hint
+
 REPO = Path(__file__).resolve().parents[2]
 ENTRYPOINT = REPO / "docker" / "entrypoint.sh"
 HEALTHCHECK = REPO / "docker" / "healthcheck.py"
@@ -30,11 +32,12 @@ def _compose_config(env: dict[str, str]) -> dict:
                                                    capture_output=True).returncode == 0:
         cmd = ["docker", "compose"]
     else:
-        pytest.skip("neither docker-compose nor `docker compose` is installed")
+        pytest.skip("neither docker-compose nor `docker compose` is installed: "
+                    + install_hint("docker-compose"))
     out = subprocess.run([*cmd, "-f", str(REPO / "docker-compose.yml"), "config"],
                          capture_output=True, text=True, timeout=60, env=dict(os.environ, **env))
     assert out.returncode == 0, out.stderr
-    yaml = pytest.importorskip("yaml")
+    yaml = pytest.importorskip("yaml", reason="PyYAML is not installed: " + pip_hint())
     return yaml.safe_load(out.stdout)
 
 

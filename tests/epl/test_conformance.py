@@ -28,10 +28,10 @@ from epl.constants import (ETH_MIN_FRAME, ETHERTYPE_EPL, MAC_ASND, MAC_PRES, MAC
 from epl.frames import encode_padded, IdentResponse, NMTCommand, PReq, PRes, Sdo, SdoCommand, SoA, SoC
 from epltools.pcap import PcapWriter
 from tests.epl import frame_strategies as fs
+from tests.helpers import needs_tool
 
 TSHARK = shutil.which("tshark")
-pytestmark = pytest.mark.skipif(TSHARK is None, reason="tshark (Wireshark 4.x) is not installed: "
-                                "apt-get install tshark to run the conformance tests")
+pytestmark = needs_tool("tshark")
 
 PER_TYPE = 30
 T0 = 1_700_000_000_000_000_000

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 import epl
 from fuzz.harnesses import HARNESSES, decode
+from tests.helpers import pip_hint
 
 ROOT = Path(__file__).resolve().parents[2]
 SECONDS = int(os.environ.get("EPLCELL_FUZZ_SECONDS", "10"))
@@ -46,7 +47,7 @@ def seeds() -> list[bytes]:
                                                    for e in enc[-1:]]
 
 
-@pytest.mark.skipif(not HAVE_ATHERIS, reason="atheris not installed (pip install '.[fuzz]')")
+@pytest.mark.skipif(not HAVE_ATHERIS, reason=f"atheris is not installed: {pip_hint('fuzz')}")
 @pytest.mark.timeout(SECONDS + 60)
 @pytest.mark.parametrize("name", sorted(HARNESSES))
 def test_fuzz_harness_bounded_run(name: str, tmp_path: Path) -> None:

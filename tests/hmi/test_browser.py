@@ -22,16 +22,19 @@ from pathlib import Path
 import pytest
 
 from epl.runtime.control import request
+from tests.helpers import missing_tool, pip_hint
 from tests.hmi.cell import HmiCell
 
-CHROMIUM = "/usr/bin/chromium"
+#: Debian's chromium (Playwright drives it; never `playwright install`)
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-pw = pytest.importorskip("playwright.sync_api", reason="pip install playwright (never "
-                         "`playwright install`: the test drives Debian's chromium)")
-if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
-    pytest.skip("no Chromium: apt-get install chromium", allow_module_level=True)
+pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed: "
+                         + pip_hint() + " (never `playwright install`: the test drives "
+                         "Debian's chromium)")
+if missing_tool("chromium"):
+    pytest.skip(missing_tool("chromium"), allow_module_level=True)
 
 
 def camera_preset(sock: Path) -> int:
@@ -60,8 +63,7 @@ def dd(page, label: str) -> str:
 def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
     with HmiCell(tmp_path) as cell, pw.sync_playwright() as p:
         cell.wait_operational(120)
-        browser = p.chromium.launch(executable_path=CHROMIUM if os.path.exists(CHROMIUM)
-                                    else shutil.which("chromium"), args=FLAGS)
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 860})
             page.goto(cell.url + "#token=" + cell.token)

@@ -1,18 +1,17 @@
 """Every SDO frame of a real transfer decodes in Wireshark's epl dissector, without notes."""
 from __future__ import annotations
 
-import shutil
 import struct
 import subprocess
 
-import pytest
 from sdo_loop import Wire, cn_od
 
 from epl import frames as fr
 from epl.od import Access, DataType, var
 from epltools.pcap import PcapWriter
+from tests.helpers import needs_tool
 
-pytestmark = pytest.mark.skipif(shutil.which("tshark") is None, reason="needs tshark")
+pytestmark = needs_tool("tshark")
 
 
 def test_transfers_decode_in_tshark(tmp_path):

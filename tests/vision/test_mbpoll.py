@@ -3,10 +3,8 @@ mbpoll's references are 1-based: reference = PDU address + 1."""
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 
-import pytest
 
 from appliances.common import modbus_map as mm
 from appliances.common.modbus_map import PARAMS, BlobStatus
@@ -14,8 +12,9 @@ from appliances.mn_panel.modbus_server import VisionModbusServer
 from appliances.vision_pc.modbus_client import PanelLink
 from appliances.vision_pc.pipeline import BlobResult
 from epl.clock import now_ns
+from tests.helpers import needs_tool
 
-pytestmark = pytest.mark.skipif(shutil.which("mbpoll") is None, reason="mbpoll not installed")
+pytestmark = needs_tool("mbpoll")
 
 
 def mbpoll(srv: VisionModbusServer, *args: str) -> tuple[int, dict[int, int], str]:
