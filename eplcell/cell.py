@@ -143,6 +143,8 @@ class Cell:
         self.final_cpu: dict[str, float] = {}
         self.topology = Topology(transport, str(self.run_dir), cycle_us)
         self.started_mono = 0
+        #: the HMI on the host's loopback (eplcell.hmi_forward), while the panel runs
+        self.hmi: Any = None
 
     def __enter__(self) -> "Cell":
         try:
@@ -191,6 +193,11 @@ class Cell:
         self.folder.link_current()
         if self.capture:
             self.capture.start()
+        if "mn_panel" in self.appliances and self.options.hmi_port is not None \
+                and "mn_panel" not in self.stand_ins:
+            from eplcell.hmi_forward import HmiForwarder
+
+            self.hmi = HmiForwarder(self.folder.hmi_socket, port=self.options.hmi_port).start()
         for name in self.appliances:
             self.spawn(name)
         self.started_mono = mono_ns()
@@ -376,6 +383,9 @@ class Cell:
                 except ProcessLookupError:
                     pass
                 p.popen.wait(2)
+        if self.hmi is not None:
+            self.hmi.stop()
+            self.hmi = None
         if self.capture:
             self.capture.stop()
             self.capture = None

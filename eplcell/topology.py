@@ -47,7 +47,8 @@ class CellOptions:
     modbus_port: int | None = None
     #: acknowledge the safety relay once at start, as the operator does after power-on
     operator_ack: bool = True
-    #: the panel's HMI web server port on the panel's own address; None: no HMI
+    #: the HMI's port: the panel's on its segment address (namespaces), and on the host's
+    #: 127.0.0.1 (or the next free one) through the forwarder to its UNIX socket; None: no HMI
     hmi_port: int | None = 8080
     #: POWERLINK/UDP: node N listens on this base + N (several cells on one host each take
     #: their own 127.x.y.0)
@@ -142,12 +143,14 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a += ["--path", str(opts.path)]
         if opts.speed:
             a += ["--speed", opts.speed]
-        # the HMI on the panel's address (loopback over UDP, its segment address in
-        # namespaces); the operator token comes from a file in the run folder, never argv
+        # the HMI on a UNIX socket in the run folder, which `eplcell up` forwards to from the
+        # host's loopback in every mode; in namespaces on the panel's segment address too (for
+        # the segment's hosts). The operator token comes from a file, never argv
         if opts.hmi_port is None:
             a += ["--hmi-host", "off"]
         else:
-            a += ["--hmi-host", s.ipv4, "--hmi-port", str(opts.hmi_port),
+            a += ["--hmi-host", s.ipv4 if s.netns else "off", "--hmi-port", str(opts.hmi_port),
+                  "--hmi-socket", str(run_dir / "hmi.sock"),
                   "--hmi-token-file", str(run_dir / "hmi.token")]
     if s.name == "vision_pc":
         a += ["--status-file", status]

@@ -59,9 +59,11 @@ def _nodes(text: str) -> tuple[int, ...]:
 @click.option("--hmi-token-file", type=click.Path(dir_okay=False), default=None,
               help="operator token for HMI changes (created, random, if absent); "
                    "without it the HMI is view only")
+@click.option("--hmi-socket", type=click.Path(dir_okay=False), default=None,
+              help="the HMI on this UNIX socket too (with --hmi-host off: only there)")
 def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, cns,
          pres_timeout_us, loss_threshold, control, source, path_, speed, light, modbus_host,
-         modbus_port, pres_spin_us, hmi_host, hmi_port, hmi_token_file) -> None:
+         modbus_port, pres_spin_us, hmi_host, hmi_port, hmi_token_file, hmi_socket) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
     setup_process(log_level, rt, cpu)
     nodes = _nodes(cns)
@@ -86,9 +88,10 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
         app.start_modbus()
     except OSError as exc:
         raise click.ClickException(f"Modbus/TCP server: {exc}")
-    if hmi_host != "off":  # HMI (issue 9)
+    if hmi_host != "off" or hmi_socket:
         try:
-            app.start_hmi(hmi_host, hmi_port, hmi_token_file)
+            app.start_hmi(None if hmi_host == "off" else hmi_host, hmi_port, hmi_token_file,
+                          hmi_socket)
         except OSError as exc:
             raise click.ClickException(f"--hmi-token-file: {exc}")
     t = node_transport(kind, 240, iface, (240, *nodes), udp_base)

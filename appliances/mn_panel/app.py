@@ -103,16 +103,18 @@ class PanelApp:
                                  process_after=cam.node_id if cam is not None else None))
 
     # --- HMI (issue 9) ------------------------------------------------------------------------
-    def start_hmi(self, host: str, port: int, token_file: str | None) -> None:
+    def start_hmi(self, host: str | None, port: int, token_file: str | None,
+                  unix_path: str | None = None) -> None:
         """The HMI's HTTP server in its own thread; a port in use is logged, never fatal (the
         cell runs on without its HMI)."""
         from appliances.mn_panel.hmi.server import HmiServer, load_or_create_token
 
         token = load_or_create_token(token_file) if token_file else None
         try:
-            self.hmi = HmiServer(self, host, port, token).start()
+            self.hmi = HmiServer(self, host, port, token, unix_path).start()
         except OSError as exc:
-            log.warning("HMI not started on %s:%d: %s", host, port, exc)
+            log.warning("HMI not started on %s:%d%s: %s", host, port,
+                        f" / {unix_path}" if unix_path else "", exc)
             return
         log.info("HMI on %s (%s)", self.hmi.url,
                  "changes need the token in " + token_file if token_file

@@ -120,15 +120,13 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         with Cell(run_dir, transport, cycle_us, rt=rt, capture=capture, appliances=names,
                   options=opts) as cell:
             click.echo(f"eplcell: run folder {run_dir} ({transport})", err=True)
-            if "mn_panel" in cell.settings:
+            if cell.hmi is not None:
                 pan = cell.settings["mn_panel"]
-                url = f"http://{pan.ipv4}:{opts.hmi_port}/"
-                click.echo(f"eplcell: HMI {url}#token={hmi_token}  (operator token also in "
-                           f"{Path(run_dir, 'hmi.token')})", err=True)
+                click.echo(f"eplcell: HMI {cell.hmi.url}#token={hmi_token}  (operator token "
+                           f"also in {cell.folder.hmi_token})", err=True)
                 if pan.netns:
-                    click.echo(f"eplcell: the HMI listens in namespace {pan.netns}: e.g. "
-                               f"ip netns exec {pan.netns} chromium --no-sandbox {url}, or "
-                               "forward it, see docs/hmi.md", err=True)
+                    click.echo(f"eplcell: on the segment the HMI is "
+                               f"http://{pan.ipv4}:{opts.hmi_port}/", err=True)
             live = None
             if not quiet:
                 tty = sys.stderr.isatty()

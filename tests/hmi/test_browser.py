@@ -1,5 +1,7 @@
 """The HMI in headless Chromium against a real cell (tests/hmi/cell.py: plant, the three CN
-appliances and the panel as processes over POWERLINK/UDP at 127.0.14.0).
+appliances and the panel as processes, in network namespaces as root), opened at the host
+address `eplcell up` prints (127.0.0.1, forwarded to the panel's UNIX socket), as a user's own
+browser would.
 
 Checked through the page: it loads from the running panel and goes live (SSE), the cycle counter
 and the ball position move; the reset acknowledgement button (with the token) brings the safety
@@ -63,6 +65,7 @@ def dd(page, label: str) -> str:
 def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
     with HmiCell(tmp_path) as cell, pw.sync_playwright() as p:
         cell.wait_operational(120)
+        assert cell.url.startswith("http://127.0.0.1:"), cell.url  # the host's, in every mode
         browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 860})

@@ -14,6 +14,7 @@ connection (``Connection: close``), except the stream.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hmac
 import json
 import logging
@@ -62,9 +63,11 @@ def load_or_create_token(path: str | os.PathLike) -> str:
 class HmiServer:
     """``start()`` binds (OSError if it cannot) and serves in a daemon thread; ``stop()``."""
 
-    def __init__(self, app: "PanelApp", host: str = "127.0.0.1", port: int = 8080,
-                 token: str | None = None) -> None:
-        self.app, self.host, self._port = app, host, port
+    def __init__(self, app: "PanelApp", host: str | None = "127.0.0.1", port: int = 8080,
+                 token: str | None = None, unix_path: str | None = None) -> None:
+        # host None: no TCP listener; unix_path: a UNIX socket too (a file, so `eplcell up`
+        # forwards to it from the host whatever namespace the panel is in)
+        self.app, self.host, self._port, self.unix_path = app, host, port, unix_path
         self.token = token  # None: view only, every change refused
         self.state = StateBuilder(app)
         self.controls = Controls(app, record=self.state.changes.append)
@@ -75,6 +78,7 @@ class HmiServer:
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: asyncio.AbstractServer | None = None
+        self._unix: asyncio.AbstractServer | None = None
         self._ready = threading.Event()
         self._error: BaseException | None = None
 
@@ -86,7 +90,8 @@ class HmiServer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}/"
+        tcp = f"http://{self.host}:{self.port}/" if self.host else ""
+        return " and ".join(filter(None, (tcp, self.unix_path and f"unix:{self.unix_path}")))
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self, timeout: float = 5.0) -> "HmiServer":
@@ -107,8 +112,14 @@ class HmiServer:
     def _run(self) -> None:
         loop = self._loop = asyncio.new_event_loop()
         try:
-            self._server = loop.run_until_complete(
-                asyncio.start_server(self._client, self.host, self._port))
+            if self.unix_path:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.unix_path)  # left by an earlier panel of this run
+                self._unix = loop.run_until_complete(
+                    asyncio.start_unix_server(self._client, path=self.unix_path))
+            if self.host:
+                self._server = loop.run_until_complete(
+                    asyncio.start_server(self._client, self.host, self._port))
         except BaseException as exc:  # bind failed: start() re-raises it
             self._error = exc
             self._ready.set()
@@ -118,7 +129,9 @@ class HmiServer:
         try:
             loop.run_forever()
         finally:
-            self._server.close()
+            for srv in (self._server, self._unix):
+                if srv is not None:
+                    srv.close()
             for t in asyncio.all_tasks(loop):
                 t.cancel()
             loop.run_until_complete(asyncio.sleep(0))
