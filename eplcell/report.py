@@ -97,6 +97,10 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
     lat = capture_latency_ms(capture) if capture and capture.exists() else np.zeros(0)
     panel = _json(run_dir / "mn_panel.app.json")
     panel_lat = panel.get("loop", {}).get("latency", {}).get("sensor_to_preq_us", {})
+    # without a capture the picture draws the panel's own distribution of the same samples
+    hist = panel.get("loop", {}).get("latency", {}).get("sensor_to_preq_hist") or {}
+    lat_hist = (np.asarray(hist.get("edges_us", []), float) / 1000,
+                np.asarray(hist.get("counts", []), float)) if not lat.size else None
     if lat.size:
         latency = {"from": "capture: sensor stamp → PReq to the drive (kernel time)",
                    **_stats(lat)}
@@ -138,7 +142,8 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
         "raw_events_per_s": score.get("raw_events", 0) / wall,
         "settle_s": settle_s,
     }
-    return report, {"truth": truth, "t": t, "err": err, "latency_ms": lat}
+    return report, {"truth": truth, "t": t, "err": err, "latency_ms": lat,
+                    "latency_hist_ms": lat_hist}
 
 
 def picture(path: Path, report: dict, arrays: dict) -> None:
@@ -156,13 +161,24 @@ def picture(path: Path, report: dict, arrays: dict) -> None:
     ax[0].set(xlim=(0, 400), ylim=(0, 300), aspect="equal", xlabel="x (mm)", ylabel="y (mm)",
               title=f"table, source: {report['source']}")
     ax[0].legend(loc="upper right", fontsize=8)
-    ax[1].plot(arrays["t"], arrays["err"], lw=0.6)
+    if arrays["err"].size:
+        ax[1].plot(arrays["t"], arrays["err"], lw=0.6)
+    else:
+        _no_data(ax[1], "no ground truth after the settle time")
     e = report["tracking_error_mm"]
     ax[1].set(xlabel="time (s)", ylabel="TCP to ball (mm)",
               title=f"tracking error: RMS {e.get('rms') or float('nan'):.1f} mm")
-    lat = arrays["latency_ms"]
+    lat, hist = arrays["latency_ms"], arrays.get("latency_hist_ms")
     if lat.size:
         ax[2].hist(lat[np.isfinite(lat)], bins=60)
+    elif hist is not None and hist[1].sum():
+        edges, counts = hist
+        used = np.flatnonzero(counts)
+        lo, hi = used[0], used[-1] + 1  # the bins that hold samples
+        ax[2].stairs(counts[lo:hi], edges[lo:hi + 1], fill=True)
+        ax[2].set_xscale("log")
+    else:
+        _no_data(ax[2], "no latency samples")
     la = report["latency_ms"]
     ax[2].set(xlabel="sensor → actuator PReq (ms)", ylabel="samples",
               title=f"latency p50 {la.get('p50') or float('nan'):.2f} ms, "
@@ -170,6 +186,11 @@ def picture(path: Path, report: dict, arrays: dict) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _no_data(ax, why: str) -> None:
+    """An empty panel says why, rather than showing bare axes."""
+    ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes, color="0.4")
 
 
 def table(report: dict) -> str:

@@ -111,3 +111,15 @@ def require_tools(*tools: str | tuple[str, str]) -> None:
 def pip_hint(extra: str = "test") -> str:
     """Where a missing Python package comes from."""
     return f"run {SETUP_COMMAND} as root (or: pip install -e '.[{extra}]')"
+
+
+def ink_by_panel(png: str | os.PathLike, panels: int) -> list[int]:
+    """Coloured pixels in each of ``panels`` side-by-side columns of a picture. Data is drawn
+    in colour (matplotlib's cycle, the HMI's ball and robot); axes, text and a panel's "no
+    data" note are black or grey, so an empty panel counts (next to) nothing."""
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    rgb = mpimg.imread(str(png))[..., :3]
+    coloured = (rgb.max(axis=2) - rgb.min(axis=2)) > 0.25
+    return [int(c.sum()) for c in np.array_split(coloured, panels, axis=1)]

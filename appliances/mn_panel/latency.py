@@ -24,6 +24,9 @@ from epl.transport.base import Destination, Transport
 
 RING = 1 << 15
 _PREQ = int(MessageType.PREQ)
+#: edges of the latency histogram in the app status, µs: 20 per decade from 10 µs to 10 s
+#: (the self-score's picture draws it when there is no capture)
+HIST_EDGES_US = tuple(round(10 * 10 ** (k / 20), 3) for k in range(121))
 
 
 class LatencyRecorder:
@@ -63,7 +66,7 @@ class LatencyRecorder:
     def stats(self) -> dict[str, Any]:
         s, a = self.values()
         return {"samples": self.n, "sensor_to_preq_us": stats_us(s),
-                "arrival_to_preq_us": stats_us(a)}
+                "arrival_to_preq_us": stats_us(a), "sensor_to_preq_hist": histogram_us(s)}
 
 
 def stats_us(values: list[int]) -> dict[str, float]:
@@ -72,6 +75,16 @@ def stats_us(values: list[int]) -> dict[str, float]:
     v = sorted(values)
     return {"n": len(v), "p50": v[len(v) // 2] / 1000,
             "p99": v[min(len(v) - 1, int(len(v) * 0.99))] / 1000, "max": v[-1] / 1000}
+
+
+def histogram_us(values: list[int]) -> dict[str, list]:
+    """Counts of ns values in :data:`HIST_EDGES_US` (values outside go to the end bins)."""
+    import numpy as np
+
+    us = np.clip(np.asarray(values, dtype=np.float64) / 1000, HIST_EDGES_US[0],
+                 HIST_EDGES_US[-1])
+    counts, _ = np.histogram(us, HIST_EDGES_US)
+    return {"edges_us": list(HIST_EDGES_US), "counts": counts.tolist()}
 
 
 class PreqStamper:

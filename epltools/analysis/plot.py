@@ -1,4 +1,5 @@
-"""Histograms of SoC jitter and PReq→PRes response time (matplotlib, Agg: no display needed)."""
+"""Histograms of SoC jitter, SoC start against the grid and PReq→PRes response time
+(matplotlib, Agg: no display needed)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -14,29 +15,43 @@ def plot(report: LatencyReport, path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     c = report.cycles
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+    # the period's jitter and the starts' distance from the grid differ by orders of
+    # magnitude when the host stalls: each its own panel, or one squeezes the other flat
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(16, 4.5), constrained_layout=True)
     cyc = "?" if c.cycle_us is None else f"{c.cycle_us:.0f}"
-    ax1.set_title(f"SoC jitter, cycle {cyc} µs ({c.cycles} cycles, {c.skipped_cycles} skipped)")
-    if c.jitter_samples.size:
-        ax1.hist(c.jitter_samples, bins=100, alpha=0.7, label="|period − cycle|")
-    if c.start_dev_samples.size:
-        ax1.hist(c.start_dev_samples, bins=100, alpha=0.5, label="|SoC start − grid|")
-    ax1.set_xlabel("µs")
-    ax1.set_ylabel("SoC periods / SoC frames")
-    ax1.set_yscale("log")
-    ax1.legend()
-
-    ax2.set_title("PReq → PRes response time per CN")
+    ax1.set_title(f"SoC period jitter, cycle {cyc} µs\n({c.cycles} cycles, "
+                  f"{c.skipped_cycles} skipped)")
+    _hist(ax1, c.jitter_samples, "|period − cycle| (µs)", "SoC periods")
+    ax2.set_title("SoC start against the grid")
+    _hist(ax2, c.start_dev_samples, "|SoC start − grid| (µs)", "SoC frames")
+    ax3.set_title("PReq → PRes response time per CN")
     for n, r in report.nodes.items():
         if r.samples_us.size:
-            ax2.hist(r.samples_us, bins=100, histtype="step", linewidth=1.5,
+            ax3.hist(r.samples_us, bins=100, histtype="step", linewidth=1.5,
                      label=f"{node_name(n)} (p99 {r.pres_latency.p99:.1f} µs, "
                            f"{r.missed_pres} missed)")
-    ax2.set_xlabel("µs")
-    ax2.set_ylabel("PRes frames")
-    ax2.set_yscale("log")
-    if ax2.get_legend_handles_labels()[0]:
-        ax2.legend()
+    ax3.set_xlabel("µs")
+    ax3.set_ylabel("PRes frames")
+    if ax3.get_legend_handles_labels()[0]:
+        ax3.set_yscale("log")
+        ax3.legend()
+    else:
+        _no_data(ax3, "no PRes answered a PReq")
     fig.suptitle(Path(report.path).name)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _hist(ax, samples, xlabel: str, ylabel: str) -> None:
+    if samples.size:
+        ax.hist(samples, bins=100)
+        ax.set_yscale("log")
+    else:
+        _no_data(ax, "no samples")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+
+
+def _no_data(ax, why: str) -> None:
+    """An empty panel says why, rather than showing bare axes."""
+    ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes, color="0.4")

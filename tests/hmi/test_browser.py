@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from epl.runtime.control import request
-from tests.helpers import missing_tool, pip_hint
+from tests.helpers import ink_by_panel, missing_tool, pip_hint
 from tests.hmi.cell import HmiCell
 
 #: Debian's chromium (Playwright drives it; never `playwright install`)
@@ -98,6 +98,11 @@ def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
                 time.sleep(0.3)
             assert len(seen) >= 3, f"the event-path position did not move: {seen}"
             assert page.locator("#arm1").get_attribute("points")  # the robot is drawn
+            # ... and seen: the table view's picture has the robot and the ball in colour
+            shot = tmp_path / "hmi-table.png"
+            page.locator("#table").screenshot(path=str(shot))
+            ink = ink_by_panel(shot, 1)[0]
+            assert ink > 2000, f"the table view shows no robot or ball ({ink} coloured pixels)"
 
             # the LDSI preset: the page -> SDO to the camera CN -> its OD
             for value in (2, 0):
