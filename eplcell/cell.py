@@ -20,6 +20,7 @@ from typing import Any
 
 from epl.clock import mono_ns
 
+from eplcell.preflight import check_ports, ports_needed
 from eplcell.run_folder import RunFolder, alive, child_env, read_json
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
                               argv, as_dict, settings)
@@ -143,6 +144,7 @@ class Cell:
         self.final_cpu: dict[str, float] = {}
         self.topology = Topology(transport, str(self.run_dir), cycle_us)
         self.started_mono = 0
+        self.removed_stale: list[str] = []
         #: the HMI on the host's loopback (eplcell.hmi_forward), while the panel runs
         self.hmi: Any = None
 
@@ -168,18 +170,13 @@ class Cell:
         return self.folder.control_socket
 
     def start(self) -> None:
-        if {"plant", "cn_camera"} & set(self.appliances):
-            # compile the numba kernels into their caches first (a cold compile inside the
-            # camera CN would stall its boot-up); a child process, so this one stays light
-            t0 = time.monotonic()
-            subprocess.run([sys.executable, "-m", "eplcell.warmup"], check=False,
-                           stdout=subprocess.DEVNULL)
-            self.warmup_s = time.monotonic() - t0
         if self.transport == "raw":
-            from epltools.netns import Segment
+            from epltools.netns import DEFAULT_PREFIX, Segment, cleanup_stale
 
             nodes = tuple(APPLIANCES[a] for a in self.appliances if APPLIANCES[a] is not None)
             hosts = tuple(a for a in self.appliances if APPLIANCES[a] is None)
+            #: namespaces a killed run left behind (and what ran in them), removed now
+            self.removed_stale = cleanup_stale(DEFAULT_PREFIX)
             self.segment = Segment(nodes, hosts).open()
             self.topology.bridge_netns = self.segment.bridge_netns
             if self.capture_path:
@@ -188,9 +185,17 @@ class Cell:
             raise RuntimeError("--capture records the raw segment and needs root; over "
                                "UDP use: tshark -i lo -f 'udp port 3819' -w FILE.pcap")
         self.settings = settings(self.appliances, self.transport, self.segment, self.options)
+        check_ports(ports_needed(self.settings))
         self.topology.nodes = as_dict(self.settings)
         self.topology.write()
         self.folder.link_current()
+        if {"plant", "cn_camera"} & set(self.appliances):
+            # compile the numba kernels into their caches first (a cold compile inside the
+            # camera CN would stall its boot-up); a child process, so this one stays light
+            t0 = time.monotonic()
+            subprocess.run([sys.executable, "-m", "eplcell.warmup"], check=False,
+                           stdout=subprocess.DEVNULL, env=child_env())
+            self.warmup_s = time.monotonic() - t0
         if self.capture:
             self.capture.start()
         if "mn_panel" in self.appliances and self.options.hmi_port is not None \

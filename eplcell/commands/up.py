@@ -1,16 +1,20 @@
 """`eplcell up`: start the cell, show a live status line, stop it cleanly."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
+from epltools.netns import NetnsError
 from eplcell.cell import Cell, can_use_netns
 from eplcell.outputs import write_outputs
+from eplcell.preflight import CellStartError
 from eplcell.topology import APPLIANCES, POWERLINK, START_ORDER, CellOptions
 
 #: the default set of appliances (`--appliances`)
@@ -46,6 +50,34 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None) -> int:
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
     return 2 * SPEC_CYCLE_US if whole and cores < 4 else SPEC_CYCLE_US
+
+
+@contextlib.contextmanager
+def start_cell(cell: Cell) -> Iterator[Cell]:
+    """``with start_cell(Cell(...)) as cell:``; a cell that cannot start is one line that
+    says what to do (a taken port, no permission), not a traceback."""
+    try:
+        cell.start()
+    except (CellStartError, OSError, NetnsError) as exc:
+        cell.stop()
+        raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
+    except BaseException:
+        cell.stop()
+        raise
+    try:
+        yield cell
+    finally:
+        cell.stop()
+
+
+def start_error(exc: BaseException) -> str:
+    if isinstance(exc, PermissionError):
+        where = f" ({exc.filename})" if exc.filename else ""
+        return (f"{exc.strerror}{where}: give --run-dir a folder you can write, or run as root "
+                "for namespaces and real time")
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.strerror}" + (f": {exc.filename}" if exc.filename else "")
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
 def _default_run_dir() -> str:
@@ -108,8 +140,11 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
     # the HMI's operator token, made here so it can be printed before the panel runs
     from appliances.mn_panel.hmi.server import load_or_create_token
 
-    Path(run_dir).mkdir(parents=True, exist_ok=True)
-    hmi_token = load_or_create_token(Path(run_dir, "hmi.token"))
+    try:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        hmi_token = load_or_create_token(Path(run_dir, "hmi.token"))
+    except OSError as exc:
+        raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
     stop = {"flag": False}
 
     def _sig(*_: object) -> None:
@@ -117,9 +152,12 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
 
     old = signal.signal(signal.SIGTERM, _sig)
     try:
-        with Cell(run_dir, transport, cycle_us, rt=rt, capture=capture, appliances=names,
-                  options=opts) as cell:
+        with start_cell(Cell(run_dir, transport, cycle_us, rt=rt, capture=capture,
+                             appliances=names, options=opts)) as cell:
             click.echo(f"eplcell: run folder {run_dir} ({transport})", err=True)
+            if cell.removed_stale:
+                click.echo(f"eplcell: removed {len(cell.removed_stale)} network namespaces "
+                           "a killed run left behind (and what still ran in them)", err=True)
             if cell.hmi is not None:
                 pan = cell.settings["mn_panel"]
                 click.echo(f"eplcell: HMI {cell.hmi.url}#token={hmi_token}  (operator token "

@@ -128,6 +128,27 @@ def test_camera_cable_pulled_for_2_s(cell: Cell) -> None:
 
 
 @pytest.mark.timeout(90)
+@pytest.mark.parametrize("name, n", [("cn_camera", 1), ("cn_io", 3)])
+def test_interface_down_for_2_s_every_appliance_lives(cell: Cell, name: str, n: int) -> None:
+    """`eplcell fault link NODE --how admin`: the node's own epl0 goes down (the kernel reports
+    ENETDOWN on its packet socket) and up again; every appliance lives through it, in the same
+    process, and every node is OPERATIONAL again."""
+    run, before, mn_pid = before_fault(cell, n)
+    pids = {a: p.popen.pid for a, p in cell.procs.items()}
+    with F.fault(run, F.FaultSpec("link", name, link_how="admin")):
+        wait_for(lambda: cn_view(cell, n)["lost"] > before["lost"], 2.5, f"the MN to drop CN {n}")
+        time.sleep(2 - 0.1)
+    wait_for(lambda: all_operational(cell) and all(
+        c["state"] == "OPERATIONAL" for c in cell.statuses()["mn_panel"]["cns"].values()),
+        20, "every node OPERATIONAL again")
+    assert not cell.failed() and all(p.popen.poll() is None for p in cell.procs.values())
+    assert {a: p.popen.pid for a, p in cell.procs.items()} == pids  # none was restarted
+    final, fig = after_stop(cell)
+    assert final[name]["transport"]["link_down_events"] >= 1  # seen, counted, lived through
+    assert fig.detected_cycles is not None and fig.recovered_ms is not None
+
+
+@pytest.mark.timeout(90)
 def test_drive_killed_and_restarted(cell: Cell) -> None:
     run, before, mn_pid = before_fault(cell, 2)
     old_pid = run.pid("cn_drive")

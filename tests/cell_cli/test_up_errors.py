@@ -1,0 +1,60 @@
+"""A cell that cannot start says what to do in one line: a taken port names its holder, a run
+folder that cannot be made is an error, not a traceback; nothing is left running."""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from eplcell.cell import Cell
+from eplcell.preflight import CellStartError
+from eplcell.topology import CellOptions
+from tests.helpers import free_port
+
+
+def test_a_taken_zenoh_port_names_its_holder(tmp_path: Path) -> None:
+    held = socket.socket()
+    held.bind(("127.0.0.1", 0))
+    held.listen()
+    port = held.getsockname()[1]
+    cell = Cell(str(tmp_path), "udp", 2000, appliances=("plant", "cn_drive"),
+                options=CellOptions(udp_base="127.0.31.0", zenoh_port=port, score=False))
+    try:
+        with pytest.raises(CellStartError) as err:
+            cell.start()
+    finally:
+        cell.stop()
+        held.close()
+    msg = str(err.value)
+    assert "\n" not in msg and f"127.0.0.1:{port}/tcp is taken" in msg
+    assert f"pid {os.getpid()}" in msg and "plant's zenoh endpoint" in msg
+    assert not cell.procs  # nothing was started
+
+
+def test_a_taken_powerlink_udp_port(tmp_path: Path) -> None:
+    held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    held.bind(("127.0.32.2", 3819))
+    cell = Cell(str(tmp_path), "udp", 2000, appliances=("cn_drive",),
+                options=CellOptions(udp_base="127.0.32.0", zenoh_port=free_port()))
+    try:
+        with pytest.raises(CellStartError, match=r"cn_drive's POWERLINK/UDP port "
+                                                 r"127\.0\.32\.2:3819/udp is taken"):
+            cell.start()
+    finally:
+        cell.stop()
+        held.close()
+
+
+def test_up_that_cannot_make_its_run_folder_is_one_line(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--transport", "udp",
+                        "--duration", "1", "--run-dir", str(blocker / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("Error: the cell cannot start:") and "Traceback" not in r.stderr
