@@ -8,6 +8,7 @@ status file, the topology actually used, and the outputs.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -345,7 +346,15 @@ class Cell:
         return [pid for pid in pids if pid is not None]
 
     def stop(self) -> None:
+        """Stop everything; the processes and the segment go even when the figures taken on
+        the way (CPU, the score, the fault clean-up) fail or are interrupted."""
         self._stopping = True
+        try:
+            self._stop_outputs()
+        finally:
+            self._stop_processes()
+
+    def _stop_outputs(self) -> None:
         if self.procs and not self.final_cpu:
             self.final_cpu = self.cpu_percent()
         if self._scorer is not None:  # first: it writes the score as it stops
@@ -361,6 +370,12 @@ class Cell:
             clear_run(self.run_dir, reason="cell stopped")
         except Exception:  # never let a fault clean-up keep the cell from stopping
             pass
+
+    def _stop_processes(self) -> None:
+        if self._scorer is not None:  # its orderly stop did not happen
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self._scorer.pid, 9)
+            self._scorer = None
         for pid in self._respawned():
             for sig in (15, 9):
                 try:

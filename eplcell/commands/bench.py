@@ -13,6 +13,7 @@ from eplcell.cli import LazyGroup
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
     "segment": "eplcell.bench_segment",
+    "live": "eplcell.bench_live",
     "plant": "appliances.plant.bench",
     "drive": "appliances.cn_drive.bench",
     "latency": "epltools.bench.latency",

@@ -23,8 +23,8 @@ LINKTYPE_LINUX_SLL2 = 276
 ETHERTYPE_IPV4 = 0x0800
 _VLAN_TAGS = (0x8100, 0x88A8)
 
-#: transport of each record
-KIND_OTHER, KIND_ETHERNET, KIND_UDP = 0, 1, 2
+#: transport of each record (a copy: the same POWERLINK/UDP frame sent to a further member)
+KIND_OTHER, KIND_ETHERNET, KIND_UDP, KIND_COPY = 0, 1, 2, 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +36,8 @@ class Located:
     length: np.ndarray  # int64, octets from MessageType to the end (padding included)
     #: why the others are not POWERLINK: description -> count
     other: dict[str, int]
+    #: POWERLINK/UDP datagrams that repeat one frame to further members (counted once)
+    udp_copies: int = 0
 
 
 class _Bytes:
@@ -117,6 +119,8 @@ def locate(cap: Capture) -> Located:
         kind[sel] = KIND_UDP
         off[sel] = cap.data_off[sel] + u[udp_ok] + 8
         length[sel] = np.minimum(ulen[udp_ok] - 8, cap.caplen[sel] - u[udp_ok] - 8)
+        copies = _fanout_copies(cap, sel, cap.data_off[sel] + s[udp_ok], off[sel], length[sel])
+        kind[copies] = KIND_COPY
         if (~udp_ok).any():
             other["IPv4, not POWERLINK/UDP"] = int(np.count_nonzero(~udp_ok))
 
@@ -129,7 +133,33 @@ def locate(cap: Capture) -> Located:
     short = int(np.count_nonzero(np.isin(cap.linktype, _KNOWN) & (l3 < 0)))
     if short:
         other["shorter than the link header"] = short
-    return Located(kind, off, length, other)
+    return Located(kind, off, length, other, int(np.count_nonzero(kind == KIND_COPY)))
+
+
+#: POWERLINK/UDP has no multicast: a sender sends one datagram per member of the group, back
+#: to back; copies of one frame closer than this are one frame of the segment
+FANOUT_WINDOW_NS = 1_000_000
+
+
+def _fanout_copies(cap: Capture, sel: np.ndarray, ip_off: np.ndarray, off: np.ndarray,
+                   length: np.ndarray) -> np.ndarray:
+    """The records of ``sel`` that repeat the frame the same sender (IPv4 address and port)
+    sent just before to another member: the same POWERLINK octets to a new destination."""
+    raw, out = cap.raw, []
+    last: dict[bytes, tuple[int, bytes, set[bytes]]] = {}
+    for k in np.argsort(cap.t_ns[sel], kind="stable").tolist():
+        i, ip = int(sel[k]), int(ip_off[k])
+        sender = raw[ip + 12:ip + 16] + raw[ip + 20:ip + 22]  # source address, source port
+        dst = raw[ip + 16:ip + 20]
+        frame = raw[int(off[k]):int(off[k]) + int(length[k])]
+        t = int(cap.t_ns[i])
+        prev = last.get(sender)
+        if prev and t - prev[0] < FANOUT_WINDOW_NS and prev[1] == frame and dst not in prev[2]:
+            prev[2].add(dst)
+            out.append(i)
+        else:
+            last[sender] = (t, frame, {dst})
+    return np.asarray(out, dtype=np.int64)
 
 
 _KNOWN = np.array([LINKTYPE_NULL, LINKTYPE_ETHERNET, LINKTYPE_RAW, LINKTYPE_LINUX_SLL,

@@ -46,6 +46,8 @@ class LatencyReport:
     duration_s: float
     cycles: CycleFigures
     nodes: dict[int, NodeReport]
+    #: POWERLINK/UDP datagrams that repeat a multicast frame to further members, counted once
+    udp_copies: int = 0
 
     # ---------------------------------------------------------------------------------------
     def to_json(self) -> dict:
@@ -59,6 +61,7 @@ class LatencyReport:
             "other_frames": self.other_frames,
             "undecodable_frames": self.undecodable_frames,
             "truncated_records": self.truncated_records,
+            "udp_copies": self.udp_copies,
             "frames_by_type": self.frames_by_type,
             "asnd_by_service": self.asnd_by_service,
             "start_ns": self.start_ns,
@@ -138,6 +141,9 @@ class LatencyReport:
                 f"{k} {v}" for k, v in self.other_frames.items()))
         if self.truncated_records:
             out.append(f"truncated/malformed records dropped: {self.truncated_records}")
+        if self.udp_copies:
+            out.append(f"POWERLINK/UDP: {self.udp_copies} datagrams repeated a multicast frame "
+                       "to further members (counted once)")
         out.append("")
         out.append("NMT timeline (s from the first frame):")
         for n, r in self.nodes.items():
@@ -178,7 +184,13 @@ def analyse(path: str | Path, cycle_us: float | None = None) -> LatencyReport:
     Raises OSError / capture.CaptureError for a file that cannot be read as a capture, and
     NoPowerlinkError when it holds no POWERLINK frame (valid or not).
     """
-    cap = cap_mod.read_capture(path)
+    return analyse_capture(cap_mod.read_capture(path), str(path), cycle_us)
+
+
+def analyse_capture(cap: cap_mod.Capture, name: str, cycle_us: float | None = None
+                    ) -> LatencyReport:
+    """:func:`analyse` of a capture already in memory (a file, or a live window), ``name``
+    standing for its file."""
     loc = link.locate(cap)
     tb = table.build(cap, loc)
     if len(tb.t) == 0 and not tb.undecodable:
@@ -210,6 +222,6 @@ def analyse(path: str | Path, cycle_us: float | None = None) -> LatencyReport:
     start = int(tb.t[0]) if len(tb.t) else 0
     duration = float(tb.t[-1] - tb.t[0]) * 1e-9 if len(tb.t) else 0.0
     return LatencyReport(
-        str(path), cap.format, tuple(int(x) for x in np.unique(cap.linktype)), len(cap),
+        name, cap.format, tuple(int(x) for x in np.unique(cap.linktype)), len(cap),
         len(tb.t), dict(sorted(loc.other.items())), dict(sorted(tb.undecodable.items())),
-        cap.truncated, by_type, by_service, start, duration, cyc, nodes)
+        cap.truncated, by_type, by_service, start, duration, cyc, nodes, loc.udp_copies)

@@ -16,7 +16,7 @@ import numpy as np
 
 from epl import frames as F
 from epltools.analysis.capture import Capture
-from epltools.analysis.link import KIND_OTHER, Located
+from epltools.analysis.link import KIND_COPY, KIND_OTHER, Located
 from epl.constants import MessageType, RequestedServiceId
 
 SOC, PREQ, PRES, SOA, ASND = (int(m) for m in (MessageType.SOC, MessageType.PREQ,
@@ -79,7 +79,7 @@ def hot_valid(buf: np.ndarray, off: np.ndarray, length: np.ndarray,
 
 
 def build(cap: Capture, loc: Located) -> FrameTable:
-    sel = np.flatnonzero(loc.kind != KIND_OTHER)
+    sel = np.flatnonzero((loc.kind != KIND_OTHER) & (loc.kind != KIND_COPY))
     t = cap.t_ns[sel]
     if len(t) > 1 and np.any(np.diff(t) < 0):  # pcapng with several interfaces, or a reorder
         order = np.argsort(t, kind="stable")
