@@ -8,18 +8,21 @@ status file, the topology actually used, and the outputs.
 """
 from __future__ import annotations
 
-import json
+import contextlib
 import os
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from epl.clock import mono_ns
 
+from eplcell.preflight import check_ports, ports_needed
+from eplcell.run_folder import RunFolder, alive, child_env, read_json
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
                               argv, as_dict, settings)
 
@@ -30,50 +33,6 @@ from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, N
 #: nodes.) Negative values need root; without it they are not applied.
 NICENESS: dict[str, int] = {"mn_panel": -10, "cn_camera": -10, "cn_drive": -10, "cn_io": -10,
                             "plant": -10, "vision_pc": 0}
-
-#: where `eplcell up` puts run folders; `current` there links to the latest (for `eplcell fault`)
-RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
-
-
-def down_marker(run_dir: str | os.PathLike, name: str) -> Path:
-    """Present while an appliance is down on purpose (`eplcell fault kill`): not a failure."""
-    return Path(run_dir, f"{name}.down")
-
-
-def respawn(run_dir: str | os.PathLike, name: str) -> subprocess.Popen:
-    """Start an appliance again from its ``<name>.argv.json`` (by any process, e.g. the fault
-    command): same argv and namespace, log appended, new ``<name>.pid``."""
-    spec = json.loads(Path(run_dir, f"{name}.argv.json").read_text())
-    argv = spec["argv"]
-    if spec.get("netns"):
-        argv = ["ip", "netns", "exec", spec["netns"], *argv]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(spec["log"], "ab") as logf:
-        p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=env,
-                             start_new_session=True)
-    Path(run_dir, f"{name}.pid").write_text(f"{p.pid}\n")
-    down_marker(run_dir, name).unlink(missing_ok=True)
-    return p
-
-
-def read_pid(run_dir: str | os.PathLike, name: str) -> int | None:
-    try:
-        return int(Path(run_dir, f"{name}.pid").read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # a zombie (exited, not yet reaped) is not alive
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 @dataclass
@@ -86,7 +45,7 @@ class Topology:
     bridge_netns: str | None = None
 
     def write(self) -> None:
-        Path(self.run_dir, "topology.json").write_text(json.dumps(asdict(self), indent=2))
+        RunFolder(self.run_dir).write_topology(asdict(self))
 
 
 @dataclass
@@ -97,10 +56,7 @@ class Proc:
     status_path: Path
 
     def status(self) -> dict | None:
-        try:
-            return json.loads(self.status_path.read_text())
-        except (OSError, ValueError):
-            return None
+        return read_json(self.status_path)
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -156,9 +112,14 @@ class Cell:
                  rt: bool = False, capture: str | None = None,
                  extra_args: dict[str, list[str]] | None = None,
                  appliances: tuple[str, ...] = POWERLINK,
-                 options: CellOptions | None = None) -> None:
+                 options: CellOptions | None = None,
+                 stand_ins: dict[str, list[str]] | None = None) -> None:
+        """``extra_args``: more options for an appliance's command line; ``stand_ins``: a
+        whole command line run in an appliance's place (a test's own MN, say), with the
+        appliance's namespace, log, pid and status file."""
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.folder = RunFolder(self.run_dir)
         self.transport = transport
         self.options = options or CellOptions()
         self.options.cycle_us = cycle_us
@@ -166,6 +127,7 @@ class Cell:
         self.cycle_us = cycle_us
         self.capture_path = capture
         self.extra = extra_args or {}
+        self.stand_ins = stand_ins or {}
         unknown = set(appliances) - set(APPLIANCES)
         if unknown:
             raise ValueError(f"unknown appliances: {', '.join(sorted(unknown))}")
@@ -183,6 +145,9 @@ class Cell:
         self.final_cpu: dict[str, float] = {}
         self.topology = Topology(transport, str(self.run_dir), cycle_us)
         self.started_mono = 0
+        self.removed_stale: list[str] = []
+        #: the HMI on the host's loopback (eplcell.hmi_forward), while the panel runs
+        self.hmi: Any = None
 
     def __enter__(self) -> "Cell":
         try:
@@ -196,28 +161,25 @@ class Cell:
         self.stop()
 
     def _argv(self, name: str) -> list[str]:
+        if name in self.stand_ins:
+            return list(self.stand_ins[name])
         return argv(self.settings[name], self.options, self.run_dir) + self.extra.get(name, [])
 
     @property
     def control_path(self) -> Path:
         """The MN's control socket (`eplcell sdo` talks to it)."""
-        return self.run_dir / "mn_panel.sock"
+        return self.folder.control_socket
 
     def start(self) -> None:
-        if {"plant", "cn_camera"} & set(self.appliances):
-            # compile the numba kernels into their caches first (a cold compile inside the
-            # camera CN would stall its boot-up); a child process, so this one stays light
-            t0 = time.monotonic()
-            subprocess.run([sys.executable, "-m", "eplcell.warmup"], check=False,
-                           stdout=subprocess.DEVNULL)
-            self.warmup_s = time.monotonic() - t0
         if self.transport == "raw":
-            from epltools.netns import Segment
+            from epltools.netns import DEFAULT_PREFIX, Segment, cleanup_stale
 
             nodes = tuple(APPLIANCES[a] for a in self.appliances if APPLIANCES[a] is not None)
             # foreign CNs (`eplcell up --cns`): a host on the segment each, for the user's device
             nodes += tuple(n for n in self.options.foreign_nodes() if n not in nodes)
             hosts = tuple(a for a in self.appliances if APPLIANCES[a] is None)
+            #: namespaces a killed run left behind (and what ran in them), removed now
+            self.removed_stale = cleanup_stale(DEFAULT_PREFIX)
             self.segment = Segment(nodes, hosts).open()
             self.topology.bridge_netns = self.segment.bridge_netns
             if self.capture_path:
@@ -226,15 +188,28 @@ class Cell:
             raise RuntimeError("--capture records the raw segment and needs root; over "
                                "UDP use: tshark -i lo -f 'udp port 3819' -w FILE.pcap")
         self.settings = settings(self.appliances, self.transport, self.segment, self.options)
+        check_ports(ports_needed(self.settings))
         self.topology.nodes = as_dict(self.settings)
         self.topology.write()
-        self._link_current()
+        self.folder.link_current()
+        if {"plant", "cn_camera"} & set(self.appliances):
+            # compile the numba kernels into their caches first (a cold compile inside the
+            # camera CN would stall its boot-up); a child process, so this one stays light
+            t0 = time.monotonic()
+            subprocess.run([sys.executable, "-m", "eplcell.warmup"], check=False,
+                           stdout=subprocess.DEVNULL, env=child_env())
+            self.warmup_s = time.monotonic() - t0
         if self.capture:
             self.capture.start()
+        if "mn_panel" in self.appliances and self.options.hmi_port is not None \
+                and "mn_panel" not in self.stand_ins:
+            from eplcell.hmi_forward import HmiForwarder
+
+            self.hmi = HmiForwarder(self.folder.hmi_socket, port=self.options.hmi_port).start()
         for name in self.appliances:
             self.spawn(name)
         self.started_mono = mono_ns()
-        if "plant" in self.appliances:
+        if "plant" in self.appliances and self.options.score:
             self._start_scorer()
         self._cpu0 = self._cpu_times()
         self._cpu0_t = time.monotonic()
@@ -243,28 +218,11 @@ class Cell:
                                               name="operator")
             self._operator.start()
 
-    def _acknowledge_safety(self, timeout_s: float = 60.0) -> None:
-        """Do what the operator does after power-on: acknowledge the safety relay on the panel
-        (it opens at power-up and needs a reset before anything moves). Once, at start."""
-        from epl.runtime.control import request
+    def _acknowledge_safety(self) -> None:
+        from eplcell.operator import acknowledge_safety
 
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end and not self._stopping:
-            st = self.statuses()
-            io = self._app_status("cn_io")
-            if io and io.get("relay", {}).get("state") == "RUN":
-                return
-            ready = all((st.get(n) or {}).get("state") == "OPERATIONAL"
-                        for n in ("mn_panel", "cn_io"))
-            if ready and self.control_path.exists():
-                try:
-                    request(str(self.control_path), {"op": "sdo_write", "node": 240,
-                                                      "index": 0x2000, "sub": 9, "data": "01"},
-                            timeout=5)
-                except OSError:
-                    pass
-                time.sleep(1.0)
-            time.sleep(0.2)
+        acknowledge_safety(self.statuses, lambda: (self.folder.app_status("cn_io") or {}).get(
+            "relay"), str(self.control_path), lambda: self._stopping)
 
     def _start_scorer(self) -> None:
         """The self-score recorder beside the plant (in its namespace, where zenoh reaches)."""
@@ -274,10 +232,10 @@ class Cell:
         with open(self.run_dir / "scorer.log", "ab") as logf:
             if self.segment is not None:
                 self._scorer = self.segment.popen("plant", cmd, stdout=logf,
-                                                  stderr=subprocess.STDOUT)
+                                                  stderr=subprocess.STDOUT, env=child_env())
             else:
                 self._scorer = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
-                                                start_new_session=True)
+                                                env=child_env(), start_new_session=True)
 
     def _cpu_times(self) -> dict[str, float]:
         import psutil
@@ -298,28 +256,10 @@ class Cell:
         wall = max(1e-6, time.monotonic() - self._cpu0_t)
         return {n: 100 * (now[n] - self._cpu0.get(n, 0.0)) / wall for n in now}
 
-    def _app_status(self, name: str) -> dict | None:
-        try:
-            return json.loads((self.run_dir / f"{name}.app.json").read_text())
-        except (OSError, ValueError):
-            return None
-
-    def _link_current(self) -> None:
-        """Point ``RUNS_ROOT/current`` at this run when it lives there (what `up` does)."""
-        try:
-            if self.run_dir.resolve().parent != RUNS_ROOT.resolve():
-                return
-            tmp = RUNS_ROOT / f".current-{os.getpid()}"
-            tmp.unlink(missing_ok=True)
-            tmp.symlink_to(self.run_dir.resolve())
-            os.replace(tmp, RUNS_ROOT / "current")
-        except OSError:
-            pass
-
     def spawn(self, name: str) -> Proc:
         """Start (or start again) one appliance; its log is appended to."""
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log_path = self.run_dir / f"{name}.log"
+        env = child_env()
+        log_path = self.folder.log(name)
         cmd = self._argv(name)
         nice = NICENESS.get(name, 0) if os.geteuid() == 0 else max(0, NICENESS.get(name, 0))
         if nice:
@@ -332,14 +272,11 @@ class Cell:
             else:
                 p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True)
-        self.procs[name] = Proc(name, p, log_path, self.run_dir / f"{name}.status.json")
+        self.procs[name] = Proc(name, p, log_path, self.folder.status_file(name))
         nid = APPLIANCES[name]
         netns = (self.segment.netns_name(nid if nid is not None else name)
                  if self.segment else None)
-        (self.run_dir / f"{name}.argv.json").write_text(json.dumps(
-            {"argv": cmd, "netns": netns, "log": str(log_path)}, indent=1))
-        (self.run_dir / f"{name}.pid").write_text(f"{p.pid}\n")
-        down_marker(self.run_dir, name).unlink(missing_ok=True)
+        self.folder.started(name, cmd, netns, p.pid)
         return self.procs[name]
 
     def kill(self, name: str, sig: int = 9) -> None:
@@ -354,15 +291,9 @@ class Cell:
     def failed(self) -> list[Proc]:
         """Appliances that died by themselves: not those `eplcell fault` took down on purpose
         (a down marker) or started again (a live pid in ``<name>.pid``)."""
-        out = []
-        for name, p in self.procs.items():
-            if p.popen.poll() is None or down_marker(self.run_dir, name).exists():
-                continue
-            pid = read_pid(self.run_dir, name)
-            if pid is not None and pid != p.popen.pid and _alive(pid):
-                continue
-            out.append(p)
-        return out
+        return [p for name, p in self.procs.items()
+                if p.popen.poll() is not None and not self.folder.is_down(name)
+                and self.folder.restarted_elsewhere(name, p.popen.pid) is None]
 
     def statuses(self) -> dict[str, dict | None]:
         return {n: p.status() for n, p in self.procs.items()}
@@ -384,24 +315,48 @@ class Cell:
                            for n, v in mn.get("cns", {}).items())
             parts.append(f"cycles={c['cycles']} skipped={c['cycles_skipped']} PRes p50 {lat}")
         try:
-            live = json.loads((self.run_dir / "score.live.json").read_text())
+            live = read_json(self.run_dir / "score.live.json") or {}
             parts.append(f"tracking error {live['error_rms_mm']:.0f} mm RMS (last "
                          f"{live['window_s']:.0f} s)")
-        except (OSError, ValueError, KeyError):
+        except KeyError:
             pass
         return " ".join(parts)
 
+    def watch(self, duration: float | None, stop: Callable[[], bool],
+              line: Callable[[str], None] | None = None, period_s: float = 0.5) -> list[Proc]:
+        """Run until ``duration`` s have passed or ``stop()``; ``line`` gets the live status
+        line every ``period_s``. Returns the appliances that died by themselves (empty: the run
+        went its course); Ctrl-C ends it like ``stop``."""
+        end = time.monotonic() + duration if duration else None
+        last = 0.0
+        try:
+            while not stop() and (end is None or time.monotonic() < end):
+                dead = self.failed()
+                if dead:
+                    return dead
+                if line is not None and time.monotonic() - last > period_s:
+                    last = time.monotonic()
+                    line(self.status_line())
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            pass
+        return []
+
     def _respawned(self) -> list[int]:
         """Process groups started again from outside (by `eplcell fault`), still running."""
-        pids = []
-        for name, p in self.procs.items():
-            pid = read_pid(self.run_dir, name)
-            if pid is not None and pid != p.popen.pid and _alive(pid):
-                pids.append(pid)
-        return pids
+        pids = (self.folder.restarted_elsewhere(n, p.popen.pid) for n, p in self.procs.items())
+        return [pid for pid in pids if pid is not None]
 
     def stop(self) -> None:
+        """Stop everything; the processes and the segment go even when the figures taken on
+        the way (CPU, the score, the fault clean-up) fail or are interrupted."""
         self._stopping = True
+        try:
+            self._stop_outputs()
+        finally:
+            self._stop_processes()
+
+    def _stop_outputs(self) -> None:
         if self.procs and not self.final_cpu:
             self.final_cpu = self.cpu_percent()
         if self._scorer is not None:  # first: it writes the score as it stops
@@ -412,11 +367,17 @@ class Cell:
                 self._scorer.kill()
             self._scorer = None
         try:  # undo injected faults first (stopped processes, diverted links)
-            from eplcell.fault import clear_run
+            from eplcell.faults import clear_run
 
             clear_run(self.run_dir, reason="cell stopped")
         except Exception:  # never let a fault clean-up keep the cell from stopping
             pass
+
+    def _stop_processes(self) -> None:
+        if self._scorer is not None:  # its orderly stop did not happen
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self._scorer.pid, 9)
+            self._scorer = None
         for pid in self._respawned():
             for sig in (15, 9):
                 try:
@@ -424,9 +385,9 @@ class Cell:
                 except ProcessLookupError:
                     break
                 end = time.monotonic() + 3
-                while _alive(pid) and time.monotonic() < end:
+                while alive(pid) and time.monotonic() < end:
                     time.sleep(0.05)
-                if not _alive(pid):
+                if not alive(pid):
                     break
         for p in self.procs.values():
             if p.popen.poll() is None:
@@ -444,6 +405,9 @@ class Cell:
                 except ProcessLookupError:
                     pass
                 p.popen.wait(2)
+        if self.hmi is not None:
+            self.hmi.stop()
+            self.hmi = None
         if self.capture:
             self.capture.stop()
             self.capture = None

@@ -5,14 +5,15 @@ Each benchmark registers itself as a subcommand here; the implementations live i
 """
 from __future__ import annotations
 
-import importlib
-
 import click
+
+from eplcell.cli import LazyGroup
 
 #: benchmark name -> module defining a click command `command`
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
     "segment": "eplcell.bench_segment",
+    "live": "eplcell.bench_live",
     "plant": "epltools.bench.plant",
     "drive": "epltools.bench.drive",
     "latency": "epltools.bench.latency",
@@ -25,13 +26,8 @@ BENCHES: dict[str, str] = {
 }
 
 
-class _LazyBench(click.Group):
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted(BENCHES)
-
-    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        module = BENCHES.get(name)
-        return importlib.import_module(module).command if module else None
+class _LazyBench(LazyGroup):
+    modules = BENCHES
 
 
 @click.group(cls=_LazyBench)

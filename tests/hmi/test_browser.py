@@ -1,5 +1,7 @@
 """The HMI in headless Chromium against a real cell (tests/hmi/cell.py: plant, the three CN
-appliances and the panel as processes over POWERLINK/UDP at 127.0.14.0).
+appliances and the panel as processes, in network namespaces as root), opened at the host
+address `eplcell up` prints (127.0.0.1, forwarded to the panel's UNIX socket), as a user's own
+browser would.
 
 Checked through the page: it loads from the running panel and goes live (SSE), the cycle counter
 and the ball position move; the reset acknowledgement button (with the token) brings the safety
@@ -22,16 +24,19 @@ from pathlib import Path
 import pytest
 
 from epl.runtime.control import request
-from tests.hmi.cell import HmiCell, wait_for
+from tests.helpers import ink_by_panel, missing_tool, pip_hint
+from tests.hmi.cell import HmiCell
 
-CHROMIUM = "/usr/bin/chromium"
+#: Debian's chromium (Playwright drives it; never `playwright install`)
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-pw = pytest.importorskip("playwright.sync_api", reason="pip install playwright (never "
-                         "`playwright install`: the test drives Debian's chromium)")
-if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
-    pytest.skip("no Chromium: apt-get install chromium", allow_module_level=True)
+pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed: "
+                         + pip_hint() + " (never `playwright install`: the test drives "
+                         "Debian's chromium)")
+if missing_tool("chromium"):
+    pytest.skip(missing_tool("chromium"), allow_module_level=True)
 
 
 def camera_preset(sock: Path) -> int:
@@ -58,10 +63,10 @@ def dd(page, label: str) -> str:
 
 @pytest.mark.timeout(240)
 def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
-    with HmiCell(tmp_path, duration=200) as cell, pw.sync_playwright() as p:
+    with HmiCell(tmp_path) as cell, pw.sync_playwright() as p:
         cell.wait_operational(120)
-        browser = p.chromium.launch(executable_path=CHROMIUM if os.path.exists(CHROMIUM)
-                                    else shutil.which("chromium"), args=FLAGS)
+        assert cell.url.startswith("http://127.0.0.1:"), cell.url  # the host's, in every mode
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 860})
             page.goto(cell.url + "#token=" + cell.token)
@@ -93,6 +98,11 @@ def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
                 time.sleep(0.3)
             assert len(seen) >= 3, f"the event-path position did not move: {seen}"
             assert page.locator("#arm1").get_attribute("points")  # the robot is drawn
+            # ... and seen: the table view's picture has the robot and the ball in colour
+            shot = tmp_path / "hmi-table.png"
+            page.locator("#table").screenshot(path=str(shot))
+            ink = ink_by_panel(shot, 1)[0]
+            assert ink > 2000, f"the table view shows no robot or ball ({ink} coloured pixels)"
 
             # the LDSI preset: the page -> SDO to the camera CN -> its OD
             for value in (2, 0):
