@@ -60,8 +60,7 @@ class CnDevice:
         self.sdo = SdoServer(od, self._queue_asnd, node_id=config.node_id)
         self.rpdo = RxPdo(od, 0)
         self.tpdo = TxPdo(od, 0)
-        self._buf = bytearray(1490)
-        hooks = CnHooks(on_rpdo=self._on_rpdo, tpdo=self._tpdo, asnd=self.sdo,
+        hooks = CnHooks(on_rpdo=self._on_rpdo, pack_tpdo=self._pack_tpdo, asnd=self.sdo,
                         on_transition=(self._on_transition,), wake_fds=app.wake_fds,
                         verify_configuration=self._verify_configuration if 0x1020 in od
                         else None)
@@ -73,7 +72,7 @@ class CnDevice:
         cn.set_cycle(cn.cfg.cycle_us)
         cn.counters.loss_of_soc.threshold = int(od.get(0x1C0B, 3))
         cn.cfg.pres_payload_size = self.tpdo.size
-        cn.set_tpdo(self._tpdo())
+        cn.repack_tpdo()
         od.update(0x1F8C, 0, int(cn.state))
 
     def _verify_configuration(self) -> tuple[int, int]:
@@ -93,16 +92,17 @@ class CnDevice:
         """The application's step, when the cycle allows it; re-packs the PRes if it says so."""
         fn = self.app.step
         if fn is not None and self.cn.app_may_run() and fn():
-            self.cn.set_tpdo(self._tpdo())
+            self.cn.repack_tpdo()
 
     def _on_rpdo(self, payload: memoryview, rd: bool) -> None:
         if self.rpdo.unpack_from(payload) and rd and self.app.on_rpdo_data is not None:
             self.app.on_rpdo_data()
 
-    def _tpdo(self) -> bytes:
-        n = self.tpdo.pack_into(self._buf, 0)
+    def _pack_tpdo(self, view: memoryview) -> int:
+        """TPDO channel 0's copy plan, straight into the PRes buffer."""
+        n = self.tpdo.pack_into(view, 0)
         self.cn.cfg.pres_payload_size = n
-        return bytes(self._buf[:n])
+        return n
 
     def _on_cycle_len(self, index: int, sub: int, value: int) -> None:
         log.info("CN %d: NMT_CycleLen_U32 = %d µs", self.cn.cfg.node_id, value)
@@ -239,8 +239,9 @@ class MnDevice:
                 pdo.unpack_from(v.rpdo)
         if self.app.on_process_data is not None:
             self.app.on_process_data()
+        payload = mn.preq_payload
         for node, pdo in self.tpdo.items():
-            mn.preq_payload[node] = pdo.pack()
+            pdo.pack_into(payload[node], 0)  # straight into the prebuilt PReq
 
 
 def sdo_download(sdo: SdoClient, node: int, writes: list[tuple[int, int, bytes]]) -> Future:

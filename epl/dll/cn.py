@@ -1,8 +1,12 @@
 """A POWERLINK Controlled Node: its data link layer cycle and NMT (DS 301 §4.2, §7.1.4).
 
-The hot path is the answer to a PReq: the PRes is kept pre-built in a buffer (header, NMT
-status, RD flag and the TPDO payload), so on a PReq the node only checks three header octets
-and sends; the RPDO and the next PRes are dealt with after the answer has left.
+The hot path is the answer to a PReq: the PRes is kept pre-built in the transport's frame
+buffer (Ethernet header, NMT status, RD flag and the TPDO payload), so on a PReq the node only
+checks two header octets and sends it; the RPDO is copied into the OD and the next TPDO packed
+straight into that buffer after the answer has left. Frames are read without records or
+failed system calls (Transport.next_frame), and per cycle the node does only what DS 301's
+cycle asks of it: the asynchronous services and counters are ticked once per SoC, not per
+frame. docs/DESIGN.md, "Timing", gives the cost of each part.
 
 PDO payloads are bytes here: the layers above (epl.device: the OD's PDO plans) give the node
 its hooks once (:class:`CnHooks`): the TPDO for each next PRes, the RPDO of each PReq, the SDO
@@ -23,13 +27,18 @@ from epl.cn_status import CnStatus
 from epl.constants import MessageType, NMTState, RequestedServiceId
 from epl.dll.errors import ThresholdCounter
 from epl.nmt import COMMAND_EVENTS, NmtEvent, Transition, cn_state_machine
-from epl.transport.base import Group, Transport
+from epl.constants import C_DLL_ISOCHR_MAX_PAYL
+from epl.transport.base import MAX_FRAME, Group, Transport
 
 log = logging.getLogger("epl.dll.cn")
 
 S = NMTState
 _ISOCHRONOUS = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL, S.STOPPED})
 _ANSWERS_PREQ = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
+#: states a SoC moves on (NMT_CT2, NMT_CT4, NMT_CT12)
+_BEFORE_ISOCHRONOUS = frozenset({S.NOT_ACTIVE, S.BASIC_ETHERNET, S.PRE_OPERATIONAL_1})
+#: the SoC's length up to RelativeTime (DS 301 Table 38)
+_SOC_LEN = 22
 _PRES_HDR = struct.Struct("<BBBBBBBxH")
 #: while a SoC gap lasts, one loss of SoC is counted every this many cycles
 GAP_RECOUNT = 8
@@ -50,8 +59,9 @@ class CnHooks:
 
     #: the PReq payload and its RD flag, for each PReq received in OPERATIONAL (after the PRes)
     on_rpdo: Callable[[memoryview, bool], None] | None = None
-    #: the TPDO for the next PRes, asked after each PReq has been answered
-    tpdo: Callable[[], bytes] | None = None
+    #: pack the TPDO for the next PRes into the view given (the PRes buffer's payload) and
+    #: return its length; asked after each PReq has been answered
+    pack_tpdo: Callable[[memoryview], int] | None = None
     #: the asynchronous service (the SDO server): ASnd SDO frames to this node, a tick per poll
     asnd: AsndService | None = None
     #: every NMT state change, after the node's own handling
@@ -122,16 +132,17 @@ class ControlledNode:
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
         #: the IdentResponse and StatusResponse it sends when a SoA invites it (epl.cn_status)
         self.status = CnStatus(config, hooks.verify_configuration)
-        self._pres = bytearray(10 + config.pres_payload_size)
-        self._pres_len = len(self._pres)
-        self._tpdo = bytes(config.pres_payload_size)
+        #: the PRes, prebuilt: header octets 0-9 (DS 301 Table 41), the TPDO from octet 10
+        self._pres_tx = transport.tx_frame(Group.PRES, MAX_FRAME)
+        self._pres = self._pres_tx.pl
+        self._tpdo_view = self._pres[10:10 + C_DLL_ISOCHR_MAX_PAYL]
+        self._tpdo_len = config.pres_payload_size
         self._next_soc_ns: int | None = None
         self._gap_cycles = 0
         self._stale_ns = config.cycle_us * 1000
         #: this cycle's PRes has left (reset by the SoC): the application may work now
         self.answered = False
         self._soc_mono = 0
-        self.last_soc: fr.SoC | None = None
         self.last_soc_rx_ns = 0
         self.nmt.reset_hooks[S.NMT_GS_RESET_COMMUNICATION] = self._reset_communication
         self.nmt.settle()
@@ -145,14 +156,32 @@ class ControlledNode:
     def set_tpdo(self, payload: bytes | bytearray | memoryview) -> None:
         """The TPDO sent in the next PRes (padded or cut to the configured size)."""
         n = self.cfg.pres_payload_size
-        self._tpdo = bytes(payload[:n]).ljust(n, b"\0") if len(payload) != n else bytes(payload)
+        m = min(n, len(payload))
+        view = self._tpdo_view
+        view[:m] = payload[:m]
+        if m < n:
+            view[m:n] = bytes(n - m)
+        self._tpdo_len = n
         self._rebuild_pres()
+
+    def repack_tpdo(self) -> None:
+        """Pack the TPDO hook's payload into the next PRes now (after the application changed
+        the objects it maps, so a new value leaves with the very next PRes)."""
+        pack = self.hooks.pack_tpdo
+        if pack is not None:
+            self._tpdo_len = pack(self._tpdo_view)
+            self._rebuild_pres()
 
     def set_cycle(self, cycle_us: int) -> None:
         """NMT_CycleLen_U32 (0x1006) changed: the SoC watchdog and the PReq age limit follow."""
         self.cfg.cycle_us = cycle_us
         self.cfg.soc_tolerance_us = max(self.cfg.soc_tolerance_us, cycle_us)
         self._stale_ns = cycle_us * 1000
+
+    @property
+    def _soc_window_ns(self) -> int:
+        """How long after a SoC the next one may come before it counts as lost."""
+        return (self.cfg.cycle_us + self.cfg.soc_tolerance_us) * 1000
 
     def app_may_run(self) -> bool:
         """True outside the window between the SoC and this node's PRes: application work
@@ -178,15 +207,24 @@ class ControlledNode:
             self.poll(poll_s)
 
     def poll(self, timeout: float) -> None:
-        """Wait for one frame (or the SoC deadline) and handle it."""
-        if self._next_soc_ns is not None:
-            timeout = max(0.0, min(timeout, (self._next_soc_ns - mono_ns()) / 1e9))
-        rx = self.t.recv(timeout)
-        if rx is not None:
-            self._dispatch(rx.frame, rx.t_ns)
-        self._check_soc_timeout()
-        if self.hooks.asnd is not None:
-            self.hooks.asnd.tick(mono_ns())
+        """Handle every frame queued; if there is none, wait for one (at most `timeout` s, or
+        until the SoC is due) and handle what came."""
+        t = self.t
+        f = t.next_frame()
+        if f is None:
+            nxt = self._next_soc_ns
+            if nxt is not None:
+                left = (nxt - mono_ns()) / 1e9
+                timeout = left if left < timeout else timeout
+            t.wait(timeout if timeout > 0.0 else 0.0)
+            f = t.next_frame()
+        dispatch = self._dispatch
+        while f is not None:
+            dispatch(f, t.rx_t_ns)
+            f = t.next_frame()
+        nxt = self._next_soc_ns
+        if nxt is not None and mono_ns() >= nxt:
+            self._check_soc_timeout()
 
     def _dispatch(self, f: memoryview, t_ns: int) -> None:
         mt = f[0] & 0x7F
@@ -201,7 +239,7 @@ class ControlledNode:
                 self.counters.preq_stale += 1
                 return
             if self.nmt.state in _ANSWERS_PREQ:
-                self.t.send(memoryview(self._pres)[:self._pres_len], Group.PRES)  # hot path
+                self.t.send_tx(self._pres_tx)  # the hot path: the prebuilt PRes leaves
                 self.counters.pres_sent += 1
                 self.answered = True
             self._on_preq(f)
@@ -218,37 +256,43 @@ class ControlledNode:
             self.counters.frames_ignored += 1
 
     def _on_preq(self, f: memoryview) -> None:
-        try:
-            preq = fr.PReq._decode(f)
-        except fr.DecodeError:
+        # PReq (DS 301 Table 39): flags octet 4 (RD = bit 0), Size octets 8-9, payload at 10
+        n = len(f)
+        size = f[8] | f[9] << 8 if n >= 10 else -1
+        if size < 0 or 10 + size > n:
             self.counters.frames_undecodable += 1
             return
-        self.status.ea = preq.ea
+        self.status.ea = bool(f[4] & fr.PREQ_EA)
         hooks = self.hooks
         if hooks.on_rpdo is not None and self.nmt.state == S.OPERATIONAL:
-            hooks.on_rpdo(memoryview(preq.payload), preq.rd)
-        if hooks.tpdo is not None:
-            self.set_tpdo(hooks.tpdo())
+            hooks.on_rpdo(f[10:10 + size], bool(f[4] & 0x01))
+        pack = hooks.pack_tpdo
+        if pack is not None:
+            m = pack(self._tpdo_view)
+            if m != self._tpdo_len:
+                self._tpdo_len = m
+                self._rebuild_pres()
 
     def _on_soc(self, f: memoryview, t_ns: int) -> None:
-        try:
-            soc = fr.SoC._decode(f)
-        except fr.DecodeError:
+        if len(f) < _SOC_LEN:
             self.counters.frames_undecodable += 1
             return
-        self.counters.soc_received += 1
-        self.last_soc, self.last_soc_rx_ns = soc, t_ns
+        c = self.counters
+        c.soc_received += 1
+        self.last_soc_rx_ns = t_ns
         self.answered = False
-        self._soc_mono = mono_ns()
-        st = self.nmt.state
-        if st in (S.NOT_ACTIVE, S.BASIC_ETHERNET):
+        now = mono_ns()
+        self._soc_mono = now
+        if self.nmt.state in _BEFORE_ISOCHRONOUS:
             self.nmt.handle(NmtEvent.SOC_RECEIVED)
-        elif st == S.PRE_OPERATIONAL_1:
-            self.nmt.handle(NmtEvent.SOC_RECEIVED)
-        self.counters.loss_of_soc.good()
+        loss = c.loss_of_soc
+        if loss.count:
+            loss.count -= 1
         self._gap_cycles = 0
-        cyc = self.cfg.cycle_us * 1000
-        self._next_soc_ns = mono_ns() + cyc + self.cfg.soc_tolerance_us * 1000
+        self._next_soc_ns = now + self._soc_window_ns
+        asnd = self.hooks.asnd
+        if asnd is not None:  # retransmissions and timeouts of the SDO layers: once a cycle
+            asnd.tick(now)
 
     def _check_soc_timeout(self) -> None:
         """Loss of SoC (DS 301 §4.7.6.2.1): the SoC did not come within cycle + tolerance.
@@ -328,13 +372,13 @@ class ControlledNode:
         return (3 << 3 | rs) if rs else 0  # PR 3 = PRIO_GENERIC_REQUEST
 
     def _rebuild_pres(self) -> None:
+        """The PRes header from the node's state (octets 0-9; the payload is in place)."""
         st = self.nmt.state
         rd = (0x01 if st == S.OPERATIONAL else 0) | (fr.PRES_EN if self.status.en else 0)
-        n = len(self._tpdo)
+        n = self._tpdo_len
         _PRES_HDR.pack_into(self._pres, 0, 0x04, fr.BROADCAST, self.cfg.node_id, int(st), rd,
                             self._flags_pr_rs(), 0, n)
-        self._pres[10:10 + n] = self._tpdo
-        self._pres_len = 10 + n
+        self._pres_tx.set_length(10 + n)
 
     # -- NMT ------------------------------------------------------------------------------
     def _reset_communication(self) -> None:

@@ -32,8 +32,8 @@ from epl.constants import MessageType, NMTCommandId, NMTState, RequestedServiceI
 from epl.dll.errors import ThresholdCounter
 from epl.nmt import NmtEvent, Transition, mn_state_machine
 from epl.dll.ring import SampleRing
-from epl.dll.timer import sleep_until
-from epl.transport.base import Group, Transport
+from epl.dll.timer import CycleTimer
+from epl.transport.base import Group, Transport, TxFrame
 
 log = logging.getLogger("epl.dll.mn")
 S = NMTState
@@ -132,14 +132,24 @@ class ManagingNode:
         self.nmt.settle()
         self.counters = MnCounters()
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
-        self.preq_payload: dict[int, bytes] = {
-            n: bytes(v.spec.preq_payload_size) for n, v in self.cns.items()}
+        # the cycle's frames, prebuilt in the transport's buffers and patched in place:
+        # the SoC's times, each PReq's RD flag and payload, the SoA's service and target
+        self._soc_tx = transport.tx_frame(Group.SOC, fr.SOC_SOA_LEN)
+        fr.SoC(src=node_id).encode_into(self._soc_tx.pl)
+        self._soa_tx = transport.tx_frame(Group.SOA, fr.SOC_SOA_LEN)
+        fr.SoA(src=node_id).encode_into(self._soa_tx.pl)
+        self._preq_tx: dict[int, TxFrame] = {}
+        #: each CN's PReq payload, a view into its prebuilt PReq: the device packs into it
+        self.preq_payload: dict[int, memoryview] = {}
+        for n, v in self.cns.items():
+            self._build_preq(n, v.spec.preq_payload_size)
         self._own_slot_last = False
         self._invite_rr: collections.deque[int] = collections.deque(sorted(self.cns))
         self._status_due = 0
         self._sdo_invites: dict[int, int] = {}
         self._start_mono = 0
-        self._preq_buf = bytearray(1500)
+        self._rd = False
+        self.timer = CycleTimer(self.cfg.spin_us * 1000)
         #: MN-side PReq→PRes time per CN, ns (the last 4096)
         self.pres_latency_ns: dict[int, SampleRing] = {n: SampleRing() for n in self.cns}
         #: the boot-up of the CNs (epl.boot): called once per cycle and on their ASnd
@@ -151,8 +161,24 @@ class ManagingNode:
 
     # -- application side -------------------------------------------------------------------
     def set_preq_payload(self, node: int, payload: bytes) -> None:
+        """The payload of `node`'s PReqs from now on (cut or padded to its PReq size)."""
         n = self.cns[node].spec.preq_payload_size
-        self.preq_payload[node] = bytes(payload[:n]).ljust(n, b"\0")
+        if len(self.preq_payload[node]) != n:
+            self._build_preq(node, n)
+        view = self.preq_payload[node]
+        m = min(n, len(payload))
+        view[:m] = payload[:m]
+        view[m:n] = bytes(n - m)
+
+    def _build_preq(self, node: int, size: int) -> None:
+        tx = self.t.tx_frame(node, 10 + size)
+        _PREQ_HDR.pack_into(tx.pl, 0, 0x03, node, self.node_id, 0x01 if self._rd_now() else 0,
+                            0, size)
+        self._preq_tx[node] = tx
+        self.preq_payload[node] = tx.pl[10:10 + size]
+
+    def _rd_now(self) -> bool:
+        return getattr(self, "_rd", False)
 
     def queue_asnd(self, frame: fr.Frame) -> None:
         """Queue an ASnd of the MN's own (NMT command, SDO); one leaves per cycle."""
@@ -166,7 +192,6 @@ class ManagingNode:
     # -- main loop --------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool]) -> None:
         cyc = self.cfg.cycle_us * 1000
-        spin = self.cfg.spin_us * 1000
         # NOT_ACTIVE: listen for another MN for a moment (NMT_BootTime), then start
         end = mono_ns() + self.cfg.boot_listen_ms * 1_000_000
         while mono_ns() < end and not should_stop():
@@ -177,8 +202,9 @@ class ManagingNode:
         self._start_mono = mono_ns()
         start_wall = now_ns()
         deadline = self._start_mono + cyc
+        sleep_until = self.timer.sleep_until
         while not should_stop():
-            now = sleep_until(deadline, spin)
+            now = sleep_until(deadline)
             late = now - deadline
             if late > cyc // 2:
                 skipped = late // cyc + 1
@@ -193,15 +219,20 @@ class ManagingNode:
     def _cycle(self, t_mono: int, t_wall: int) -> None:
         self.counters.cycles += 1
         st = self.nmt.state
-        if st in (S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL):
-            soc = fr.SoC(src=self.node_id, net_time=t_wall,
-                         relative_time=(t_mono - self._start_mono) // 1000)
-            self.t.send(fr.encode(soc), Group.SOC)
+        if st in _ISOCHRONOUS:
+            s, ns = divmod(t_wall, 1_000_000_000)
+            _SOC_TIMES.pack_into(self._soc_tx.pl, 6, s, ns, (t_mono - self._start_mono) // 1000)
+            self.t.send_tx(self._soc_tx)
             rd = st == S.OPERATIONAL
+            if rd != self._rd:
+                self._rd = rd
+                for tx in self._preq_tx.values():
+                    tx.pl[4] = 0x01 if rd else 0
             after = self.hooks.after_slot
+            poll = self._poll_cn
             for node, view in self.cns.items():
-                if view.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL):
-                    self._poll_cn(view, rd)
+                if view.boot in _POLLED:
+                    poll(view, rd)
                 for fn in after:
                     fn(node)
         self._async_phase(t_mono)
@@ -210,49 +241,49 @@ class ManagingNode:
             fn(self)
 
     def _poll_cn(self, view: CnView, rd: bool) -> None:
+        """One slot: the CN's prebuilt PReq leaves, then its PRes is awaited up to the PRes
+        timeout; other frames that come meanwhile are handled on the way."""
         node = view.spec.node_id
-        payload = self.preq_payload[node]
-        n = len(payload)
-        buf = self._preq_buf
-        _PREQ_HDR.pack_into(buf, 0, 0x03, node, self.node_id, 0x01 if rd else 0, 0, n)
-        buf[10:10 + n] = payload
+        t = self.t
         t0 = mono_ns()
-        self.t.send(memoryview(buf)[:10 + n], node)
+        t.send_tx(self._preq_tx[node])
         deadline = t0 + view.spec.pres_timeout_us * 1000
         spin_end = t0 + self.cfg.pres_spin_us * 1000
-        recv = self.t.recv
+        next_frame, wait = t.next_frame, t.wait
         while True:
-            now = mono_ns()
-            left = deadline - now
-            if left <= 0:
-                rx = None
-            elif now < spin_end:
-                rx = recv(0)  # busy-poll: no wake-up latency for the expected answer
-                if rx is None:
-                    continue
-            else:
-                rx = recv(left / 1e9)
-            if rx is None:
-                self._pres_missed(view)
-                return
-            f = rx.frame
+            f = next_frame()
+            if f is None:
+                now = mono_ns()
+                left = deadline - now
+                if left <= 0:
+                    self._pres_missed(view)
+                    return
+                if now >= spin_end:  # else busy-poll: no wake-up latency for the answer
+                    wait(left / 1e9)
+                continue
             if f[0] & 0x7F == MessageType.PRES and f[2] == node:
-                self._pres_received(view, f, rx.t_ns, mono_ns() - t0)
+                self._pres_received(view, f, t.rx_t_ns, mono_ns() - t0)
                 return
             self._dispatch_other(f)
 
     def _pres_received(self, view: CnView, f: memoryview, t_ns: int, latency_ns: int) -> None:
-        try:
-            pres = fr.PRes._decode(f)
-        except fr.DecodeError:
+        # PRes (DS 301 Table 41): 3 NMTStatus, 5 flags PR (bits 3-5) RS (bits 0-2),
+        # 8 Size, 10 payload
+        n = len(f)
+        size = f[8] | f[9] << 8 if n >= 10 else -1
+        if size < 0 or 10 + size > n:
             self.counters.frames_undecodable += 1
             self._pres_missed(view)
             return
         view.pres_received += 1
-        view.loss_pres.good()
-        view.state = NMTState(pres.nmt_status) if pres.nmt_status in _STATES else view.state
-        view.rs = pres.rs
-        view.rpdo, view.rpdo_t_ns = pres.payload, t_ns
+        loss = view.loss_pres
+        if loss.count:
+            loss.count -= 1
+        state = _STATE_OF.get(f[3])
+        if state is not None:
+            view.state = state
+        view.rs = f[5] & 0x07
+        view.rpdo, view.rpdo_t_ns = bytes(f[10:10 + size]), t_ns
         self.pres_latency_ns[view.spec.node_id].append(latency_ns)
 
     def _pres_missed(self, view: CnView) -> None:
@@ -266,10 +297,9 @@ class ManagingNode:
     # -- asynchronous phase -------------------------------------------------------------------
     def _async_phase(self, t_mono: int) -> None:
         svc, target = self._schedule()
-        st = int(self.nmt.state)
-        soa = fr.SoA(src=self.node_id, nmt_status=st, requested_service_id=svc,
-                     requested_service_target=target)
-        self.t.send(fr.encode(soa), Group.SOA)
+        _SOA_VAR.pack_into(self._soa_tx.pl, 3, int(self.nmt.state), self._soa_flags(target),
+                           int(svc), target)
+        self.t.send_tx(self._soa_tx)
         if target == self.node_id:
             frame = self.asnd_queue.popleft()
             self.t.send(fr.encode(frame), Group.ASND)  # C_DLL_MULTICAST_ASND
@@ -280,12 +310,15 @@ class ManagingNode:
             return
         # wait for the invited node's ASnd, until shortly before the next SoC
         end = t_mono + self.cfg.cycle_us * 1000 - (self.cfg.spin_us + 150) * 1000
+        t = self.t
         while True:
-            left = end - mono_ns()
-            rx = self.t.recv(left / 1e9) if left > 0 else None
-            if rx is None:
-                return
-            f = rx.frame
+            f = t.next_frame()
+            if f is None:
+                left = end - mono_ns()
+                if left <= 0:
+                    return
+                t.wait(left / 1e9)
+                continue
             if f[0] & 0x7F == MessageType.ASND and f[2] == target:
                 self._on_asnd(f)
                 return
@@ -324,11 +357,19 @@ class ManagingNode:
             return RequestedServiceId.STATUS_REQUEST, node
         return RequestedServiceId.NO_SERVICE, 0
 
+    def _soa_flags(self, target: int) -> int:
+        """The SoA's EA/ER flags for the invited node (error signalling, DS 301 §6.5)."""
+        return 0
+
     def _drain(self, timeout: float) -> None:
-        rx = self.t.recv(timeout)
-        while rx is not None:
-            self._dispatch_other(rx.frame)
-            rx = self.t.recv(0.0)
+        t = self.t
+        f = t.next_frame()
+        if f is None and timeout > 0:
+            t.wait(timeout)
+            f = t.next_frame()
+        while f is not None:
+            self._dispatch_other(f)
+            f = t.next_frame()
 
     def _dispatch_other(self, f: memoryview) -> None:
         mt = f[0] & 0x7F
@@ -364,3 +405,11 @@ class ManagingNode:
 
 
 _STATES = frozenset(int(s) for s in NMTState)
+#: NMT state code -> NMTState (a dict lookup: far cheaper than calling the Enum)
+_STATE_OF = {int(s): s for s in NMTState}
+_ISOCHRONOUS = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
+_POLLED = frozenset({CnBoot.IDENTIFIED, CnBoot.OPERATIONAL})
+#: SoC octets 6-21: NetTime seconds, nanoseconds, RelativeTime (µs)
+_SOC_TIMES = struct.Struct("<IIQ")
+#: SoA octets 3-7: NMTStatus, flags (EA, ER), reserved, RequestedServiceID, its target
+_SOA_VAR = struct.Struct("<BBxBB")

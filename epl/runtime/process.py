@@ -6,6 +6,7 @@ device (epl.device), status file and control socket. Every appliance starts its 
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 from typing import Any, Callable
@@ -105,6 +106,23 @@ def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
         log.info("%s", apply_realtime(cpu=cpu))
 
 
+def profiled(fn: Callable[[], None]) -> None:
+    """Run the node's loop; under cProfile when ``EPLCELL_PROFILE`` names a file prefix (the
+    stats go to ``<prefix>.<pid>``: ``python -m pstats`` reads them). docs/BENCHMARKS.md,
+    "Where a cycle's time goes", uses it."""
+    path = os.environ.get("EPLCELL_PROFILE")
+    if not path:
+        fn()
+        return
+    import cProfile
+
+    prof = cProfile.Profile()
+    try:
+        prof.runcall(fn)
+    finally:
+        prof.dump_stats(f"{path}.{os.getpid()}")
+
+
 def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
            control: str | None = None) -> dict:
     """The MN's loop until SIGTERM/SIGINT or `duration`: status file and control socket beside."""
@@ -119,7 +137,7 @@ def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
         server = ControlServer(control, device)
         server.start()
     try:
-        mn.run(stop)
+        profiled(lambda: mn.run(stop))
     finally:
         if server:
             server.stop()
@@ -136,10 +154,13 @@ def run_cn(device: CnDevice, *, duration: float | None, status_file: str | None)
     status = StatusWriter(status_file, lambda: cn_snapshot(cn))
     status.start()
     poll, step = cn.poll, device.step
-    try:
+
+    def loop() -> None:
         while not stop():
             poll(0.05)
             step()
+    try:
+        profiled(loop)
     finally:
         status.stop()
         cn.t.close()

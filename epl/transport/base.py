@@ -170,12 +170,60 @@ class Pollable(ABC):
                     return None
 
 
+class TxFrame:
+    """A frame its owner keeps and patches in place, then sends again and again: the cycle's
+    PReq, PRes, SoC and SoA are built once and only their changing octets are written each
+    cycle (no allocation on the hot path).
+
+    ``pl`` is the POWERLINK part (MessageType octet first, ``capacity`` octets, writable);
+    ``length`` of them are sent. The transport's own framing (an Ethernet header, padding to
+    the wire's minimum) lives around it; only the transport that made the frame sends it
+    (:meth:`Transport.tx_frame`, :meth:`Transport.send_tx`).
+    """
+
+    __slots__ = ("dst", "pl", "length", "wire", "_buf", "_head", "_min")
+
+    def __init__(self, dst: Destination, capacity: int, *, head: bytes = b"",
+                 min_wire: int = 0) -> None:
+        self.dst = dst
+        self._head = len(head)
+        self._min = min_wire
+        self._buf = bytearray(max(self._head + capacity, min_wire))
+        self._buf[:self._head] = head
+        self.pl = memoryview(self._buf)[self._head:self._head + capacity]
+        self.length = 0
+        self.wire = memoryview(self._buf)
+        self.set_length(capacity)
+
+    def set_length(self, n: int) -> None:
+        """Send the first `n` POWERLINK octets (padding beyond them is zero)."""
+        if not MIN_FRAME <= n <= len(self.pl):
+            raise ValueError(f"frame of {n} octets: this buffer holds {MIN_FRAME}..{len(self.pl)}")
+        end = self._head + n
+        if n < self.length:
+            self._buf[end:self._head + self.length] = bytes(self.length - n)
+        self.length = n
+        self.wire = memoryview(self._buf)[:max(end, self._min)]
+
+    def set_head(self, head: bytes) -> None:
+        """New transport framing (e.g. the destination's MAC was learned anew)."""
+        self._buf[:self._head] = head
+
+
 class Transport(Pollable):
     """Sends and receives POWERLINK frames for one node.
 
     Backends implement ``_send(frame, dst)`` (``dst`` already normalised), ``_recv_nowait()``,
     ``fileno()`` and ``_close()``. The base checks sizes and keeps the send counters.
+
+    The cycle engines use the allocation-free pair instead of ``send``/``recv``:
+    :meth:`tx_frame` + :meth:`send_tx` for their prebuilt frames, :meth:`next_frame` +
+    :meth:`wait` to receive (the stamp of the frame is :attr:`rx_t_ns`). Backends may override
+    them with a faster path (raw Ethernet reads a kernel ring, see epl.transport.raw).
     """
+
+    #: kernel receive stamp (CLOCK_REALTIME ns) of the frame the last next_frame() returned
+    rx_t_ns: int = 0
 
     #: registry name of the backend
     name: ClassVar[str] = ""
@@ -207,6 +255,31 @@ class Transport(Pollable):
     @abstractmethod
     def _send(self, frame: bytes | bytearray | memoryview, dst: Destination) -> bool:
         """Put the frame on the wire; False if the kernel had no room for it."""
+
+    # -- the engines' path: prebuilt frames, no records ---------------------------------------
+    def tx_frame(self, dst: Destination, capacity: int) -> TxFrame:
+        """A frame buffer of `capacity` POWERLINK octets to `dst`, kept and reused by its owner."""
+        if not MIN_FRAME <= capacity <= MAX_FRAME:
+            raise ValueError(f"frame of {capacity} octets: POWERLINK frames are "
+                             f"{MIN_FRAME}..{MAX_FRAME}")
+        return TxFrame(normalise_destination(dst), capacity)
+
+    def send_tx(self, tx: TxFrame) -> None:
+        """Send a frame made by :meth:`tx_frame` (its first ``tx.length`` octets)."""
+        self.send(tx.pl[:tx.length], tx.dst)
+
+    def next_frame(self) -> memoryview | None:
+        """The next valid frame already queued, or None, without waiting; its stamp is
+        :attr:`rx_t_ns`. The view is valid until the next receive on this transport."""
+        rx = self._recv_nowait()
+        if rx is None:
+            return None
+        self.rx_t_ns = rx.t_ns
+        return rx.frame
+
+    def wait(self, timeout: float) -> None:
+        """Wait up to `timeout` s for a frame (or a wake descriptor); then call next_frame."""
+        select.select((self.fileno(), *self.wake_fds), (), (), timeout)
 
     # -- receiving: Pollable.recv, typed --------------------------------------------------------
     def recv(self, timeout: float | None = None) -> Received | None:

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import mmap
+import select
 import socket
 import struct
 from collections.abc import Iterable, Mapping
@@ -39,6 +41,7 @@ from epl.transport.base import (
     Pollable,
     Received,
     Transport,
+    TxFrame,
     check_node_id,
 )
 
@@ -167,35 +170,123 @@ def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, in
     ])
 
 
-def _packet_socket(ifname: str | None, rcvbuf: int, *, tap: bool = False) -> socket.socket:
+def _packet_socket(ifname: str | None, rcvbuf: int, *, tap: bool = False,
+                   ring: int = 0) -> socket.socket:
     """A non-blocking packet socket with kernel stamps.
 
     ``tap``: hear frames as taps do (ETH_P_ALL, filtered to 0x88AB by BPF): that is how a bridge
     port's frames are seen at all, since the bridge consumes them before per-protocol delivery,
-    and how outgoing frames are seen.
+    and how outgoing frames are seen. ``ring``: set up a TPACKET_V2 receive ring of about that
+    many octets before binding (:class:`RxRing` maps it).
     """
     proto = ETH_P_ALL if tap else ETHERTYPE_EPL
     try:
         sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(proto))
     except PermissionError as exc:
         raise PermissionError(
-            exc.errno, "raw POWERLINK sockets need CAP_NET_RAW (root); without it use 'udp'"
-        ) from None
+            exc.errno, "raw POWERLINK sockets need CAP_NET_RAW (root, or a user namespace of "
+            "your own); without it use 'udp'") from None
     try:
         if tap:
             _attach_epl_filter(sock)
+        if ring:
+            sock.setsockopt(SOL_PACKET, PACKET_VERSION, TPACKET_V2)
+            octets = ring_octets(ring)
+            sock.setsockopt(SOL_PACKET, PACKET_RX_RING, struct.pack(
+                "IIII", RING_BLOCK, octets // RING_BLOCK, RING_FRAME, octets // RING_FRAME))
         if ifname:  # unbound, the socket hears the protocol on every interface
             sock.bind((ifname, proto))
         sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-        try:  # root may exceed net.core.rmem_max; others get what rmem_max allows
-            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf)
-        except PermissionError:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        if not ring:
+            try:  # root may exceed net.core.rmem_max; others get what rmem_max allows
+                sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf)
+            except PermissionError:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         sock.setblocking(False)
     except BaseException:
         sock.close()
         raise
     return sock
+
+
+# <linux/if_packet.h>: the TPACKET_V2 receive ring (what libpcap reads, and openPOWERLINK's
+# pcap driver through it): the kernel writes each frame into the next slot of a ring mapped
+# into the process and flips the slot's status word; reading a frame is a memory access, not a
+# system call, and an empty ring costs one word compare instead of a failing recvmsg.
+PACKET_VERSION, PACKET_RX_RING, TPACKET_V2 = 10, 5, 1
+TP_STATUS_USER, TP_STATUS_COPY = 1, 2
+#: slot size (a whole Ethernet frame + tpacket2_hdr + sockaddr_ll fits) and ring block size
+RING_FRAME, RING_BLOCK = 2048, 1 << 16
+#: struct tpacket2_hdr: tp_status, tp_len, tp_snaplen, tp_mac, tp_net, tp_sec, tp_nsec, vlan
+_TP2_HDR = struct.Struct("IIIHHII")
+#: sockaddr_ll follows the header at TPACKET_ALIGN(sizeof(tpacket2_hdr)) = 32; its
+#: sll_pkttype is octet 10 of it
+_SLL_PKTTYPE = 32 + 10
+
+
+class RxRing:
+    """A TPACKET_V2 receive ring: :meth:`next` hands out the next frame in place.
+
+    The slot handed out last stays the process's until the next call (the frame's memoryview
+    points into it), then goes back to the kernel.
+    """
+
+    __slots__ = ("mm", "view", "words", "frames", "i", "held", "t_ns", "ptype", "truncated",
+                 "_stride")
+
+    def __init__(self, sock: socket.socket, size: int) -> None:
+        self.mm = mmap.mmap(sock.fileno(), size, mmap.MAP_SHARED,
+                            mmap.PROT_READ | mmap.PROT_WRITE)
+        self.view = memoryview(self.mm)
+        self.words = self.view.cast("I")
+        self.frames = size // RING_FRAME
+        self._stride = RING_FRAME // 4
+        self.i = 0
+        self.held = -1
+        self.t_ns = 0
+        self.ptype = 0
+        self.truncated = 0
+
+    def next(self) -> memoryview | None:
+        """The next frame (Ethernet header first), or None when the ring is empty."""
+        words, stride = self.words, self._stride
+        if self.held >= 0:
+            words[self.held * stride] = 0  # TP_STATUS_KERNEL: the slot is the kernel's again
+            self.held = -1
+        i = self.i
+        while True:
+            status = words[i * stride]
+            if not status & TP_STATUS_USER:
+                return None
+            off = i * RING_FRAME
+            _st, length, snap, mac, _net, sec, nsec = _TP2_HDR.unpack_from(self.mm, off)
+            nxt = i + 1
+            self.i = i = 0 if nxt == self.frames else nxt
+            if status & TP_STATUS_COPY or snap < length:  # larger than the slot: truncated
+                words[off // 4] = 0
+                self.truncated += 1
+                continue
+            self.held = off // RING_FRAME
+            self.t_ns = sec * 1_000_000_000 + nsec
+            self.ptype = self.view[off + _SLL_PKTTYPE]
+            return self.view[off + mac:off + mac + snap]
+
+    def flush(self) -> None:
+        """Give every queued frame back to the kernel (frames from before a filter was set)."""
+        while self.next() is not None:
+            pass
+        if self.held >= 0:
+            self.words[self.held * self._stride] = 0
+            self.held = -1
+
+    def close(self) -> None:
+        """Unmap the ring; a frame view still held elsewhere keeps the mapping until it dies."""
+        self.words.release()
+        try:
+            self.view.release()
+            self.mm.close()
+        except BufferError:  # views of frames still exported: unmapped with the last of them
+            pass
 
 
 #: errors of a link that is down (cable pulled, interface set down): counted, not raised
@@ -213,6 +304,7 @@ class RawTransport(Transport):
     frames it accepts queue on a second socket that never wakes the node and is read first
     whenever the node reads. A CN defers its SoC this way: it needs every SoC (loss of SoC,
     the cycle's time) but acts only on its PReq, so one wake-up a cycle does instead of two.
+    Frames arrive through a TPACKET_V2 ring (:class:`RxRing`) of ``rcvbuf`` octets per socket.
     """
 
     name = "raw"
@@ -231,17 +323,22 @@ class RawTransport(Transport):
     ) -> None:
         super().__init__(node_id)
         self.ifname = ifname
-        self._sock = _packet_socket(ifname, rcvbuf)
+        self._sock = _packet_socket(ifname, rcvbuf, ring=rcvbuf)
         self._deferred: socket.socket | None = None
+        self._rings: list[RxRing] = []
         try:
+            self._ring = self._map(self._sock, rcvbuf)
             if kernel_filter:
                 _attach_filter(self._sock, kernel_filter)
-                _flush(self._sock)  # frames queued before the filter was attached
+                self._ring.flush()  # frames queued before the filter was attached
+            self._dring: RxRing | None = None
             if deferred_filter:
-                self._deferred = _packet_socket(ifname, rcvbuf)
+                size = min(rcvbuf, DEFERRED_RING)
+                self._deferred = _packet_socket(ifname, size, ring=size)
+                self._dring = self._map(self._deferred, size)
                 self._deferred.setsockopt(SOL_PACKET, PACKET_IGNORE_OUTGOING, 1)
                 _attach_filter(self._deferred, deferred_filter)
-                _flush(self._deferred)
+                self._dring.flush()
             self._sock.setsockopt(SOL_PACKET, PACKET_IGNORE_OUTGOING, 1)
             self.mac: bytes = self._sock.getsockname()[4]
             ifindex = socket.if_nametoindex(ifname)
@@ -251,22 +348,24 @@ class RawTransport(Transport):
                     mreq = _PACKET_MREQ.pack(ifindex, PACKET_MR_MULTICAST, 6, group.value)
                     self._sock.setsockopt(SOL_PACKET, PACKET_ADD_MEMBERSHIP, mreq)
         except BaseException:
-            self._sock.close()
-            if self._deferred is not None:
-                self._deferred.close()
+            self._release()
             raise
+        self._fd = self._sock.fileno()
         self._joined = frozenset(g.value for g in self.groups)
         self._learn = learn
         # node ID <-> MAC; the scheme is pre-filled so the hot path is one dict lookup
         self._mac_of: dict[int, bytes] = {n: NODE_MAC_PREFIX + bytes((n,)) for n in range(1, 255)}
         self._node_of: dict[bytes, int] = {m: n for n, m in self._mac_of.items()}
         self._headers: dict[Destination, bytes] = {}
+        self._tx: list[TxFrame] = []  # the prebuilt frames, whose headers follow MAC learning
         for n, m in (macs or {}).items():
             self._bind_mac(check_node_id(n), bytes(m))
-        self._buf = bytearray(ETH_HEADER_LEN + MAX_FRAME + 4)  # +4: room to detect oversize
-        self._view = memoryview(self._buf)
-        self._bufs = [self._view]
         self._pad = memoryview(_PAD)
+
+    def _map(self, sock: socket.socket, size: int) -> RxRing:
+        ring = RxRing(sock, ring_octets(size))
+        self._rings.append(ring)
+        return ring
 
     # -- addressing --------------------------------------------------------------------------
     def _bind_mac(self, node: int, mac: bytes) -> None:
@@ -276,6 +375,9 @@ class RawTransport(Transport):
         self._mac_of[node] = mac
         self._node_of[mac] = node
         self._headers.pop(node, None)
+        for tx in self._tx:
+            if tx.dst == node:
+                tx.set_head(self._header(node))
 
     def mac_of(self, node_id: int) -> bytes:
         """The MAC a unicast frame to `node_id` goes to (scheme, configured or learned)."""
@@ -294,6 +396,9 @@ class RawTransport(Transport):
         header = self._headers.get(dst) or self._header(dst)
         short = _MIN_PAYLOAD - len(frame)
         parts = (header, frame, self._pad[:short]) if short > 0 else (header, frame)
+        return self._sendmsg(parts)
+
+    def _sendmsg(self, parts) -> bool:
         try:
             self._sock.sendmsg(parts)
         except (BlockingIOError, InterruptedError):
@@ -308,69 +413,97 @@ class RawTransport(Transport):
             raise
         return True
 
-    def _recv_nowait(self) -> Received | None:
-        if self._deferred is not None:
-            item = self._read(self._deferred)
-            if item is not None:
-                return item
-        return self._read(self._sock)
+    def tx_frame(self, dst: Destination, capacity: int) -> TxFrame:
+        tx = super().tx_frame(dst, capacity)
+        tx = TxFrame(tx.dst, capacity, head=self._header(tx.dst), min_wire=ETH_MIN_FRAME)
+        self._tx.append(tx)
+        return tx
 
-    def _read(self, sock: socket.socket) -> Received | None:
-        buf, counters = self._buf, self.counters
+    def send_tx(self, tx: TxFrame) -> None:
+        """One ``send`` of the whole prebuilt Ethernet frame."""
+        if self._closed:
+            raise ValueError(f"raw transport of node {self.node_id} is closed")
+        if self._sendmsg((tx.wire,)):
+            c = self.counters
+            c.sent_frames += 1
+            c.sent_bytes += tx.length
+        else:
+            self.counters.dropped_send += 1
+
+    def wait(self, timeout: float) -> None:
+        select.select((self._fd, *self.wake_fds), (), (), timeout)
+
+    def next_frame(self) -> memoryview | None:
+        """The next valid frame from the deferred ring, then the main ring (no system call)."""
+        d = self._dring
+        if d is not None:
+            f = self._accept(d)
+            if f is not None:
+                return f
+        return self._accept(self._ring)
+
+    def _accept(self, ring: RxRing) -> memoryview | None:
+        counters = self.counters
         while True:
-            try:
-                n, ancdata, flags, addr = sock.recvmsg_into(self._bufs, ANC_SIZE)
-            except (BlockingIOError, InterruptedError):
+            f = ring.next()
+            if f is None:
+                if ring.truncated:
+                    counters.dropped_oversize += ring.truncated
+                    ring.truncated = 0
                 return None
-            except OSError as exc:
-                if exc.errno in _LINK_DOWN_ERRNOS:  # the interface went down: no frame
-                    counters.link_down_events += 1
-                    return None
-                raise
-            if flags & socket.MSG_TRUNC:
-                counters.dropped_oversize += 1
-                continue
+            n = len(f)
             if n < ETH_HEADER_LEN + MIN_FRAME:
                 counters.dropped_short += 1
                 continue
-            if buf[12] != 0x88 or buf[13] != 0xAB:
+            if f[12] != 0x88 or f[13] != 0xAB:
                 counters.dropped_ethertype += 1
                 continue
-            pkttype = addr[2]
-            if pkttype == PACKET_OTHERHOST or (
-                pkttype == PACKET_MULTICAST and bytes(buf[0:6]) not in self._joined
+            ptype = ring.ptype
+            if ptype == PACKET_OTHERHOST or (
+                ptype == PACKET_MULTICAST and bytes(f[0:6]) not in self._joined
             ):
                 counters.dropped_not_ours += 1
                 continue
-            src_mac = bytes(buf[6:12])
+            src_mac = bytes(f[6:12])
             if src_mac == self.mac:
                 # our own frame sent back by a hairpin bridge port (Docker with
                 # --userland-proxy=false): a node never hears itself
                 counters.dropped_own += 1
                 continue
-            src_node = self._node_of.get(src_mac)
-            if src_node is None and self._learn and 0 < buf[ETH_HEADER_LEN + 2] < 255:
-                src_node = buf[ETH_HEADER_LEN + 2]
-                self._bind_mac(src_node, src_mac)
+            if src_mac not in self._node_of and self._learn and 0 < f[ETH_HEADER_LEN + 2] < 255:
+                self._bind_mac(f[ETH_HEADER_LEN + 2], src_mac)
+            self._rx_src = src_mac
             counters.recv_frames += 1
             counters.recv_bytes += n - ETH_HEADER_LEN
-            return Received(
-                self._view[ETH_HEADER_LEN:n], kernel_stamp_ns(ancdata), src_mac, src_node
-            )
+            self.rx_t_ns = ring.t_ns
+            return f[ETH_HEADER_LEN:]
 
-    def _close(self) -> None:
-        self._bufs.clear()
+    def _recv_nowait(self) -> Received | None:
+        f = self.next_frame()
+        if f is None:
+            return None
+        src_mac = self._rx_src
+        return Received(f, self.rx_t_ns, src_mac, self._node_of.get(src_mac))
+
+    def _release(self) -> None:
+        for ring in self._rings:
+            ring.close()
+        self._rings.clear()
         self._sock.close()
         if self._deferred is not None:
             self._deferred.close()
 
+    def _close(self) -> None:
+        self._release()
 
-def _flush(sock: socket.socket) -> None:
-    while True:
-        try:
-            sock.recv(1)
-        except (BlockingIOError, InterruptedError):
-            return
+
+#: the deferred (SoC) socket's ring: a few hundred frames are seconds of SoCs
+DEFERRED_RING = 1 << 19
+
+
+def ring_octets(size: int) -> int:
+    """A ring of about `size` octets: whole blocks, at least one."""
+    return max(RING_BLOCK, size - size % RING_BLOCK)
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import ipaddress
+import select
 import socket
 from collections.abc import Iterable, Mapping
 
@@ -33,6 +34,7 @@ from epl.transport.base import (
     Group,
     Received,
     Transport,
+    TxFrame,
     check_node_id,
 )
 from epl.transport.raw import (
@@ -104,6 +106,8 @@ class UdpTransport(Transport):
         except BaseException:
             self._sock.close()
             raise
+        self._fd = self._sock.fileno()
+        self._ready = False
         self._buf = bytearray(MAX_FRAME + 4)  # +4: room to detect oversize datagrams
         self._view = memoryview(self._buf)
         self._bufs = [self._view]
@@ -111,12 +115,48 @@ class UdpTransport(Transport):
     def fileno(self) -> int:
         return self._sock.fileno()
 
+    # -- the engines' path: no exceptions on an empty socket -----------------------------------
+    def wait(self, timeout: float) -> None:
+        self._ready = bool(select.select((self._fd, *self.wake_fds), (), (), timeout)[0])
+
+    def next_frame(self) -> memoryview | None:
+        """A datagram, if the last :meth:`wait` saw one queued: each read follows a select
+        that said so, so an empty socket never costs a failed recvmsg (an exception in
+        Python). More datagrams queued behind it are found by the next wait at once."""
+        if not self._ready:
+            return None
+        self._ready = False
+        rx = self._recv_nowait()
+        if rx is None:
+            return None
+        self.rx_t_ns = rx.t_ns
+        return rx.frame
+
+    def tx_frame(self, dst: Destination, capacity: int) -> TxFrame:
+        tx = super().tx_frame(dst, capacity)
+        return TxFrame(tx.dst, capacity, min_wire=MIN_EPL_DATAGRAM)
+
+    def send_tx(self, tx: TxFrame) -> None:
+        if self._closed:
+            raise ValueError(f"udp transport of node {self.node_id} is closed")
+        dst = tx.dst
+        targets = self._fanout[dst] if isinstance(dst, Group) else (self._addr_of[dst],)
+        if self._sendto(tx.wire, targets):
+            c = self.counters
+            c.sent_frames += 1
+            c.sent_bytes += tx.length
+        else:
+            self.counters.dropped_send += 1
+
     def _send(self, frame: bytes | bytearray | memoryview, dst: Destination) -> bool:
         targets = self._fanout[dst] if isinstance(dst, Group) else (self._addr_of[dst],)
         if len(frame) < MIN_EPL_DATAGRAM:
             # padded as on Ethernet: Wireshark reads SoA and NMTCommand up to 46 octets and
             # marks shorter POWERLINK/UDP frames malformed
             frame = bytes(frame).ljust(MIN_EPL_DATAGRAM, b"\0")
+        return self._sendto(frame, targets)
+
+    def _sendto(self, frame, targets) -> bool:
         sendto, ok = self._sock.sendto, True
         for target in targets:
             try:

@@ -12,7 +12,7 @@ import pytest
 from epl.clock import now_ns
 from epl.constants import ETH_MIN_FRAME, MAC_PRES, MAC_SOC
 from epl.transport import Group, open_transport
-from epl.transport.raw import RawCapture, node_mac
+from epl.transport.raw import RING_FRAME, RawCapture, node_mac
 
 pytestmark = pytest.mark.netns
 ROOT = Path(__file__).resolve().parents[2]
@@ -102,7 +102,8 @@ def test_socket_joins_the_groups_on_its_interface_with_a_large_buffer(segment):
     assert "link  01:11:1e:00:00:01" in out and "link  01:11:1e:00:00:03" in out
     assert "01:11:1e:00:00:02" not in out
     assert cn.mac == node_mac(1)
-    assert cn._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= 4 << 20
+    # frames arrive in a TPACKET_V2 ring of 4 MiB (2 s of a 1 ms cycle's frames)
+    assert cn._ring.frames * RING_FRAME >= 4 << 20
     cn.close()
     with pytest.raises(ValueError, match="closed"):
         cn.recv(0)
