@@ -76,7 +76,7 @@ def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hm
     t = opts.mn_transport()
     app.start_status(opts.status_file)
     try:
-        device = MnDevice(app.wrap_transport(t), cn_specs_from_od(od, opts.cns),
+        device = MnDevice(t, cn_specs_from_od(od, opts.cns),
                           MnConfig(cycle_us=opts.cycle_us, pres_spin_us=pres_spin_us,
                                    boot_times=BootTimes.from_od(od)), od)
         app.attach(device)

@@ -28,7 +28,7 @@ from appliances.cn_drive.process_data import from_units
 from appliances.common.fivebar import FiveBarGeometry
 from appliances.mn_panel.control import PanelLoop
 from appliances.mn_panel.kinematics import Kinematics
-from appliances.mn_panel.latency import LatencyRecorder, PreqStamper
+from appliances.mn_panel.latency import LatencyRecorder
 from appliances.mn_panel.modbus_server import VisionFix
 from appliances.mn_panel.objects import (COMMAND_NAMES, STATUS_SUB, Source, cmd_key,
                                          panel_entries, status_key)
@@ -39,7 +39,6 @@ from epl.od import ObjectDictionary
 from epl.profiles import node_profile
 from epl.runtime.status import StatusWriter, app_status_path
 from epl.sdo.errors import SdoConnectionClosed
-from epl.transport.base import Transport
 
 log = logging.getLogger("mn_panel")
 #: a transfer cut by a CN reboot is tried again, as epl.runtime.control does
@@ -109,10 +108,6 @@ class PanelApp:
     def build_od(self, cycle_us: int) -> ObjectDictionary:
         return build_od(self.peers, self.cfg, cycle_us)
 
-    def wrap_transport(self, t: Transport) -> Transport:
-        """The MN's transport with the PReq stamp for the latency figures."""
-        return PreqStamper(t, self.peers["cn_drive"].node_id, self.latency)  # type: ignore
-
     def start_modbus(self) -> None:
         """The panel's Modbus/TCP server for the vision PC (none without a host)."""
         if self.cfg.modbus_host is None:
@@ -127,11 +122,12 @@ class PanelApp:
         self.mn, self.device = mn, device
         cam = self.peers.get("cn_camera")
         cam_view = mn.cns.get(cam.node_id) if cam else None
+        drive_view = mn.cns[self.peers["cn_drive"].node_id]
         self.loop = PanelLoop(
             device.od, self.peers, self.kin,
             frame_source=self.server.latest_position if self.server is not None else None,
             event_arrival_ns=(lambda: cam_view.rpdo_t_ns) if cam_view is not None else None,
-            latency=self.latency)
+            latency=self.latency, preq_sent_ns=lambda: drive_view.preq_t_ns)
         # the camera's PRes -> the drive's PReq within one cycle
         device.attach(MnAppHooks(on_process_data=self.loop.step,
                                  process_after=cam.node_id if cam is not None else None))

@@ -97,6 +97,7 @@ class PanelLoop:
                  frame_source: FrameSource | None = None,
                  event_arrival_ns: Callable[[], int] | None = None,
                  latency: LatencyRecorder | None = None,
+                 preq_sent_ns: Callable[[], int] | None = None,
                  pixel_to_table: PixelToTable | None = None,
                  home_xy_mm: tuple[float, float] = (TABLE_X_MM / 2, TABLE_Y_MM / 2),
                  clock: Callable[[], int] = now_ns) -> None:
@@ -104,6 +105,8 @@ class PanelLoop:
         self.frame_source = frame_source
         self.event_arrival_ns = event_arrival_ns or (lambda: 0)
         self.latency = latency or LatencyRecorder()
+        #: when the MN handed the drive its last PReq (CnView.preq_t_ns): the latency's end
+        self.preq_sent_ns = preq_sent_ns
         self.p2t = pixel_to_table or PixelToTable.for_camera()
         self.home_xy = home_xy_mm
         self.clock = clock
@@ -152,6 +155,8 @@ class PanelLoop:
 
     # -- the cycle ----------------------------------------------------------------------------
     def step(self) -> None:
+        if self.preq_sent_ns is not None:
+            self.latency.settle(self.preq_sent_ns())
         v, kc = self.values, self.k_cmd
         now = self.clock()
         cn = self.counters

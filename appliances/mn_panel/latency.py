@@ -1,10 +1,10 @@
 """Sensor-to-actuator latency as the panel sees it: sensor stamp -> the PReq carrying it leaves.
 
-The control loop runs in the MN's on_process_data, at the end of a cycle; the drive's PReq
-built from it leaves in the NEXT cycle, right after the SoC. So the loop only marks the sample
-pending, and :class:`PreqStamper` (a thin wrapper round the MN's transport) takes
-CLOCK_REALTIME at the moment the PReq to the drive is handed to the socket: that is the
-latency's end, exact, not an estimate from the cycle grid. Two figures per used sample:
+The control loop runs in the MN's process-data step; the drive's PReq built from it leaves
+after it (later in the same cycle, or in the next). So the loop only marks the sample pending,
+and at its next step settles it with the time the MN took, CLOCK_REALTIME, when it handed the
+drive's next PReq to the socket (CnView.preq_t_ns): that is the latency's end, exact, not an
+estimate from the cycle grid. Two figures per used sample:
 
 * ``sensor_to_preq``: the sensor stamp (event time / exposure start) -> PReq sent;
 * ``arrival_to_preq``: when the sample reached the panel (the camera's PRes received, or the
@@ -21,18 +21,15 @@ from typing import Any
 import numpy as np
 
 from epl.clock import now_ns
-from epl.constants import MessageType
-from epl.transport.base import Destination, Transport
 
 RING = 1 << 15
-_PREQ = int(MessageType.PREQ)
 #: edges of the latency histogram in the app status, µs: 20 per decade from 10 µs to 10 s
 #: (the self-score's picture draws it when there is no capture)
 HIST_EDGES_US = tuple(round(10 * 10 ** (k / 20), 3) for k in range(121))
 
 
 class LatencyRecorder:
-    __slots__ = ("sensor", "arrival", "n", "_pending", "_stamp", "_arrival", "clock")
+    __slots__ = ("sensor", "arrival", "n", "_pending", "_stamp", "_arrival", "_marked", "clock")
 
     def __init__(self, clock=now_ns) -> None:
         self.sensor = array("q", bytes(8 * RING))
@@ -41,16 +38,24 @@ class LatencyRecorder:
         self._pending = False
         self._stamp = 0
         self._arrival = 0
+        self._marked = 0
         self.clock = clock
 
     def pending(self, stamp_ns: int, arrival_ns: int) -> None:
-        """A new sample went into this cycle's PReq (called by the control loop)."""
+        """A new sample went into the drive's next PReq (called by the control loop)."""
         self._pending = True
         self._stamp = stamp_ns
         self._arrival = arrival_ns
+        self._marked = self.clock()
+
+    def settle(self, preq_t_ns: int) -> None:
+        """The drive's last PReq left at `preq_t_ns`: if that was after the sample was marked,
+        the sample is complete (called at the start of the next step)."""
+        if self._pending and preq_t_ns >= self._marked:
+            self.sent(preq_t_ns)
 
     def sent(self, t_ns: int | None = None) -> None:
-        """The PReq to the drive left now (called from the transport wrapper)."""
+        """The PReq to the drive left at `t_ns` (now, if None)."""
         if not self._pending:
             return
         t = self.clock() if t_ns is None else t_ns
@@ -88,28 +93,7 @@ def stats_us(values: list[int]) -> dict[str, float]:
 
 def histogram_us(values: list[int]) -> dict[str, list]:
     """Counts of ns values in :data:`HIST_EDGES_US` (values outside go to the end bins)."""
-    import numpy as np
-
     us = np.clip(np.asarray(values, dtype=np.float64) / 1000, HIST_EDGES_US[0],
                  HIST_EDGES_US[-1])
     counts, _ = np.histogram(us, HIST_EDGES_US)
     return {"edges_us": list(HIST_EDGES_US), "counts": counts.tolist()}
-
-
-class PreqStamper:
-    """The MN's transport, unchanged, except that a PReq to ``node`` marks the recorder."""
-
-    def __init__(self, inner: Transport, node: int, recorder: LatencyRecorder) -> None:
-        self._inner, self._node, self._rec = inner, node, recorder
-
-    def send(self, frame, dst: Destination) -> None:
-        rec = self._rec
-        if rec._pending and dst == self._node and frame[0] & 0x7F == _PREQ:
-            t = rec.clock()  # handed to the socket now
-            self._inner.send(frame, dst)
-            rec.sent(t)
-        else:
-            self._inner.send(frame, dst)
-
-    def __getattr__(self, name: str) -> Any:  # recv, fileno, counters, close ...
-        return getattr(self._inner, name)

@@ -67,6 +67,8 @@ class CnView:
     loss_pres: ThresholdCounter = field(default_factory=ThresholdCounter)
     rpdo: bytes = b""  # payload of its last PRes
     rpdo_t_ns: int = 0
+    #: CLOCK_REALTIME ns when its last PReq was handed to the socket (latency's end point)
+    preq_t_ns: int = 0
     pres_received: int = 0
     pres_missed: int = 0
     lost_count: int = 0
@@ -245,6 +247,7 @@ class ManagingNode:
         timeout; other frames that come meanwhile are handled on the way."""
         node = view.spec.node_id
         t = self.t
+        view.preq_t_ns = now_ns()
         t0 = mono_ns()
         t.send_tx(self._preq_tx[node])
         deadline = t0 + view.spec.pres_timeout_us * 1000

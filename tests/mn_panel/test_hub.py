@@ -54,7 +54,7 @@ class Segment:
         io.attach(self.io.app_hooks())
         self._loop(drive.cn, self.drive.idle)
         self._loop(io.cn, self.io.idle)
-        self.t = self.app.wrap_transport(self.hub.attach(240))
+        self.t = self.hub.attach(240)
         device = MnDevice(self.t, cn_specs_from_od(self.od, (2, 3)),
                           MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5), self.od)
         self.app.attach(device)
