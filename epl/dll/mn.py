@@ -109,7 +109,9 @@ class MnHooks:
 @dataclass
 class MnConfig:
     cycle_us: int = 1000
-    spin_us: int = 100
+    #: the most the cycle timer spins before a SoC (CycleTimer): SCHED_FIFO wake-ups here are
+    #: 10-50 µs late, so 30 µs keeps the SoC jitter at the wake-up's tail for a few % of a core
+    spin_us: int = 30
     #: busy-poll this long for each PRes before sleeping in select: a sleeping MN pays the
     #: core's wake-up latency (~50-150 µs here) on every PRes; spinning costs CPU instead
     pres_spin_us: int = 0
