@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import fcntl
 import mmap
 import select
 import socket
@@ -222,6 +223,9 @@ _TP2_HDR = struct.Struct("IIIHHII")
 #: sockaddr_ll follows the header at TPACKET_ALIGN(sizeof(tpacket2_hdr)) = 32; its
 #: sll_pkttype is octet 10 of it
 _SLL_PKTTYPE = 32 + 10
+#: sockaddr_ll's sll_ifindex (after sll_family and sll_protocol)
+_SLL_IFINDEX = struct.Struct("4xi")
+_SIOCGIFNAME = 0x8910
 
 
 class RxRing:
@@ -231,8 +235,8 @@ class RxRing:
     points into it), then goes back to the kernel.
     """
 
-    __slots__ = ("mm", "view", "words", "frames", "i", "held", "t_ns", "ptype", "truncated",
-                 "_stride")
+    __slots__ = ("mm", "view", "words", "frames", "i", "held", "t_ns", "ptype", "off",
+                 "truncated", "_stride")
 
     def __init__(self, sock: socket.socket, size: int) -> None:
         self.mm = mmap.mmap(sock.fileno(), size, mmap.MAP_SHARED,
@@ -245,6 +249,7 @@ class RxRing:
         self.held = -1
         self.t_ns = 0
         self.ptype = 0
+        self.off = 0  # the slot of the frame handed out last (its sockaddr_ll is at off + 32)
         self.truncated = 0
 
     def next(self) -> memoryview | None:
@@ -267,6 +272,7 @@ class RxRing:
                 self.truncated += 1
                 continue
             self.held = off // RING_FRAME
+            self.off = off
             self.t_ns = sec * 1_000_000_000 + nsec
             self.ptype = self.view[off + _SLL_PKTTYPE]
             return self.view[off + mac:off + mac + snap]
@@ -527,6 +533,9 @@ class RawCapture(Pollable):
 
     ``ingress_only`` and ``exclude`` let a capture in the bridge namespace of :mod:`epltools.netns` see
     each frame of the segment exactly once: as it enters the bridge from its sender's port.
+    Frames arrive through a TPACKET_V2 ring of ``rcvbuf`` octets: a capture of a 1 ms segment
+    reads some 10,000 frames a second, which a recvmsg per frame would not keep up with on a
+    loaded host (and frames lost by the capture would read as cycles lost by the cell).
     """
 
     def __init__(
@@ -535,43 +544,63 @@ class RawCapture(Pollable):
         *,
         ingress_only: bool = False,
         exclude: Iterable[str] = (),
-        rcvbuf: int = 16 << 20,
+        rcvbuf: int = 64 << 20,
     ) -> None:
-        self._sock = _packet_socket(ifname, rcvbuf, tap=True)
+        self._sock = _packet_socket(ifname, rcvbuf, tap=True, ring=rcvbuf)
+        try:
+            self._ring = RxRing(self._sock, ring_octets(rcvbuf))
+        except BaseException:
+            self._sock.close()
+            raise
         self._ingress_only = ingress_only
         self._exclude = frozenset(exclude)
-        self._buf = bytearray(ETH_HEADER_LEN + MAX_FRAME + 4)
-        self._view = memoryview(self._buf)
-        self._bufs = [self._view]
+        self._names: dict[int, str] = {}
         self.dropped_oversize = 0
         self.frames = 0
 
     def fileno(self) -> int:
         return self._sock.fileno()
 
-    def _recv_nowait(self) -> Captured | None:
-        while True:
+    def _ifname(self, ifindex: int) -> str:
+        """The interface's name, asked of the socket (SIOCGIFNAME): it resolves the index in
+        the socket's own namespace, whichever namespace the reading thread is in."""
+        name = self._names.get(ifindex)
+        if name is None:
             try:
-                n, ancdata, flags, addr = self._sock.recvmsg_into(self._bufs, ANC_SIZE)
-            except (BlockingIOError, InterruptedError):
+                req = fcntl.ioctl(self._sock.fileno(), _SIOCGIFNAME,
+                                  struct.pack("16si", b"", ifindex))
+                name = req[:16].split(b"\0", 1)[0].decode()
+            except OSError:  # the interface went away meanwhile
+                name = f"if{ifindex}"
+            self._names[ifindex] = name
+        return name
+
+    def _recv_nowait(self) -> Captured | None:
+        ring = self._ring
+        while True:
+            f = ring.next()
+            if f is None:
+                if ring.truncated:
+                    self.dropped_oversize += ring.truncated
+                    ring.truncated = 0
                 return None
-            if flags & socket.MSG_TRUNC:
-                self.dropped_oversize += 1
-                continue
-            if n < ETH_HEADER_LEN or self._buf[12] != 0x88 or self._buf[13] != 0xAB:
+            if len(f) < ETH_HEADER_LEN or f[12] != 0x88 or f[13] != 0xAB:
                 continue  # queued before the BPF filter was attached
-            outgoing = addr[2] == PACKET_OUTGOING
-            if (outgoing and self._ingress_only) or addr[0] in self._exclude:
+            outgoing = ring.ptype == PACKET_OUTGOING
+            if outgoing and self._ingress_only:
+                continue
+            name = self._ifname(_SLL_IFINDEX.unpack_from(ring.mm, ring.off + 32)[0])
+            if name in self._exclude:
                 continue
             self.frames += 1
-            return Captured(self._view[:n], kernel_stamp_ns(ancdata), outgoing, addr[0])
+            return Captured(f, ring.t_ns, outgoing, name)
 
     def recv(self, timeout: float | None = None) -> Captured | None:
         """The next captured frame, or None after `timeout` seconds."""
         return super().recv(timeout)
 
     def close(self) -> None:
-        self._bufs.clear()
+        self._ring.close()
         self._sock.close()
 
     def __enter__(self) -> RawCapture:
