@@ -126,6 +126,9 @@ class ControlledNode:
         self.cfg = config
         self.hooks = hooks
         transport.wake_fds = hooks.wake_fds
+        #: the NMT state answers PReqs / a SoC moves it on (kept with every transition)
+        self._answers_preq = False
+        self._before_iso = False
         self.nmt = cn_state_machine()
         self.nmt.listeners.append(self._on_transition)
         self.counters = CnCounters(loss_of_soc=ThresholdCounter(config.loss_soc_threshold))
@@ -186,7 +189,7 @@ class ControlledNode:
     def app_may_run(self) -> bool:
         """True outside the window between the SoC and this node's PRes: application work
         done then would delay the answer to the PReq, the one thing that must be fast."""
-        if self.answered or self.nmt.state not in _ANSWERS_PREQ:
+        if self.answered or not self._answers_preq:
             return True
         # not polled this cycle (or the PReq is late): after half a cycle, work anyway
         return mono_ns() - self._soc_mono > self.cfg.cycle_us * 500
@@ -212,11 +215,18 @@ class ControlledNode:
         t = self.t
         f = t.next_frame()
         if f is None:
+            now = mono_ns()
             nxt = self._next_soc_ns
             if nxt is not None:
-                left = (nxt - mono_ns()) / 1e9
+                left = (nxt - now) / 1e9
                 timeout = left if left < timeout else timeout
-            t.wait(timeout if timeout > 0.0 else 0.0)
+            if self.answered or not self._answers_preq:
+                t.wait(timeout if timeout > 0.0 else 0.0)
+            else:
+                # between the SoC and our PRes the application may not run: its descriptors
+                # would only wake the loop for nothing; frames, and the end of the hold, do
+                hold = (self._soc_mono + self.cfg.cycle_us * 500 - now) / 1e9
+                t.wait(max(0.0, min(timeout, hold)), wake=False)
             f = t.next_frame()
         dispatch = self._dispatch
         while f is not None:
@@ -238,7 +248,7 @@ class ControlledNode:
                 # answering it would put a late PRes into another node's slot
                 self.counters.preq_stale += 1
                 return
-            if self.nmt.state in _ANSWERS_PREQ:
+            if self._answers_preq:
                 self.t.send_tx(self._pres_tx)  # the hot path: the prebuilt PRes leaves
                 self.counters.pres_sent += 1
                 self.answered = True
@@ -283,7 +293,7 @@ class ControlledNode:
         self.answered = False
         now = mono_ns()
         self._soc_mono = now
-        if self.nmt.state in _BEFORE_ISOCHRONOUS:
+        if self._before_iso:
             self.nmt.handle(NmtEvent.SOC_RECEIVED)
         loss = c.loss_of_soc
         if loss.count:
@@ -390,6 +400,8 @@ class ControlledNode:
     def _on_transition(self, tr: Transition) -> None:
         log.info("CN %d: %s -> %s (%s, %s)", self.cfg.node_id, tr.old.name, tr.new.name,
                  tr.transition_id, tr.event.name)
+        self._answers_preq = tr.new in _ANSWERS_PREQ
+        self._before_iso = tr.new in _BEFORE_ISOCHRONOUS
         if hasattr(self, "_pres"):
             self._rebuild_pres()
         for fn in self.hooks.on_transition:

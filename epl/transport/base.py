@@ -277,9 +277,11 @@ class Transport(Pollable):
         self.rx_t_ns = rx.t_ns
         return rx.frame
 
-    def wait(self, timeout: float) -> None:
-        """Wait up to `timeout` s for a frame (or a wake descriptor); then call next_frame."""
-        select.select((self.fileno(), *self.wake_fds), (), (), timeout)
+    def wait(self, timeout: float, wake: bool = True) -> None:
+        """Wait up to `timeout` s for a frame (or, with `wake`, a wake descriptor); then call
+        next_frame."""
+        select.select((self.fileno(), *self.wake_fds) if wake else (self.fileno(),), (), (),
+                      timeout)
 
     # -- receiving: Pollable.recv, typed --------------------------------------------------------
     def recv(self, timeout: float | None = None) -> Received | None:

@@ -436,8 +436,8 @@ class RawTransport(Transport):
         else:
             self.counters.dropped_send += 1
 
-    def wait(self, timeout: float) -> None:
-        select.select((self._fd, *self.wake_fds), (), (), timeout)
+    def wait(self, timeout: float, wake: bool = True) -> None:
+        select.select((self._fd, *self.wake_fds) if wake else (self._fd,), (), (), timeout)
 
     def next_frame(self) -> memoryview | None:
         """The next valid frame from the deferred ring, then the main ring (no system call)."""

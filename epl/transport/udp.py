@@ -116,8 +116,9 @@ class UdpTransport(Transport):
         return self._sock.fileno()
 
     # -- the engines' path: no exceptions on an empty socket -----------------------------------
-    def wait(self, timeout: float) -> None:
-        self._ready = bool(select.select((self._fd, *self.wake_fds), (), (), timeout)[0])
+    def wait(self, timeout: float, wake: bool = True) -> None:
+        fds = (self._fd, *self.wake_fds) if wake else (self._fd,)
+        self._ready = self._fd in select.select(fds, (), (), timeout)[0]
 
     def next_frame(self) -> memoryview | None:
         """A datagram, if the last :meth:`wait` saw one queued: each read follows a select
