@@ -202,7 +202,7 @@ class CameraApp:
             if len(pos):
                 c.positions += len(pos)
                 last = pos[-1]
-                if self.tracker.params.centroid:
+                if self.tracker.subpixel:
                     v[K_X] = round(float(last["cx"]) * BALL_SCALE)
                     v[K_Y] = round(float(last["cy"]) * BALL_SCALE)
                 else:

@@ -15,6 +15,10 @@ TRACKER_LIMITS), so the dictionary refuses an out-of-range write with the DS 301
     0x2024  Tracker_Centroid_U8     px: position = mean of the window's events this near the winner
     0x2025  HotPixel_LearnMs_U16    ms the mask learns after start (a write learns again)
     0x2026  HotPixel_MinHz_U16      Hz: a pixel firing this often while learning is masked
+    0x2027  Tracker_Mode_U8         0: the paper's consecutive windows; 1: fresh events (default)
+    0x2028  Tracker_MaxAge_U32      µs, fresh mode: events this much older than the newest leave
+    0x2029  Tracker_Recency_U32     µs, fresh mode: an event's weight is exp(−age / this)
+    0x202A  Tracker_BallRadius16_U8 1/16 px, fresh mode: radius of the circle fitted (0: none)
     0x2030  Cam_Status_REC (ro)     bus and filter counters, for SDO reads and the HMI
 
 Reading LDSI_Preset_U8 gives the preset last written; single-parameter writes after it make a
@@ -38,10 +42,12 @@ LDSI_ORDER: tuple[str, ...] = ("ERCO", "ERCN", "ERNC", "TCE", "TNE", "MTR", "DER
 LDSI_INDEX: Mapping[str, int] = MappingProxyType(
     {name: PRESET_INDEX + 1 + i for i, name in enumerate(LDSI_ORDER)})
 TRACKER_INDEX: Mapping[str, int] = MappingProxyType(
-    {"window": 0x2020, "radius": 0x2021, "min_neighbours": 0x2023, "centroid": 0x2024})
+    {"window": 0x2020, "radius": 0x2021, "min_neighbours": 0x2023, "centroid": 0x2024,
+     "mode": 0x2027, "max_age_us": 0x2028, "recency_us": 0x2029, "ball_radius16": 0x202A})
 TRACKER_NAMES: Mapping[str, str] = MappingProxyType(
     {"window": "Window", "radius": "Radius", "min_neighbours": "MinNeighbours",
-     "centroid": "Centroid"})
+     "centroid": "Centroid", "mode": "Mode", "max_age_us": "MaxAge", "recency_us": "Recency",
+     "ball_radius16": "BallRadius16"})
 #: hot-pixel mask (appliances/cn_camera/hotpixel.py): learning time and rate limit
 HOT_LEARN_INDEX, HOT_MIN_HZ_INDEX = 0x2025, 0x2026
 VALID_TIMEOUT_INDEX = 0x2022
@@ -67,6 +73,7 @@ STATUS_KEYS: Mapping[str, tuple[int, int]] = MappingProxyType(
     {name: (STATUS_INDEX, sub) for sub, name in STATUS_SUBS.items()})
 
 assert set(LDSI_ORDER) == set(LDSI_LIMITS), "LDSI_ORDER must name every LDSI parameter"
+assert set(TRACKER_INDEX) == set(TRACKER_LIMITS), "TRACKER_INDEX must name every tracker parameter"
 assert all(p in PRESETS for p in PRESET_NAMES)
 
 

@@ -20,6 +20,28 @@ Two additions of ours, each with a value that turns it off and gives the paper's
   distance of the winner (0: the winner's own address). The winner sits on an edge of the ball
   (a moving disc fires at its leading and trailing edges), one radius (~6 px, ~19 mm on the
   table) off its centre; the mean over both edges is within ~2 px of it (docs/bench_ldsi.md).
+
+The fresh mode (`mode` = 1, the node's default; 0 is the paper's windows above): the position is
+a function of fresh events, because a window that waits for 20 events waits tens of ms for a
+slow ball (the latency tail the paper's tracker has):
+
+- a sliding window: the newest `window` filtered events, and of those only the ones at most
+  `max_age_us` older than the newest (bounded in count and in time); it is evaluated after each
+  batch (and every EVAL_US of event time within a long batch), not once per `window` events;
+- winner and gate as above, over the window; the cluster is the window's events within
+  `centroid` px of the winner, each weighted by its age, exp(−age / `recency_us`) (0: equal);
+- sub-pixel: a circle of the ball's radius (`ball_radius16`, 1/16 px; 0: the weighted centroid)
+  fitted to the cluster, the edge events of the ball: a moving disc fires on its rim, and one
+  arc of it (the other side of the ball slower than the filter lets through, or at the sensor's
+  border) puts a centroid up to a radius off, where the fitted centre is not;
+- still ball: the fit runs from two seeds, the cluster's mean and the previous estimate (when
+  recent, PRIOR_AGES × `max_age_us`, and near), and the one with the smaller residual wins: the
+  last events before the ball stops are often one arc, a few events, whose mean lies on the
+  rim; seeded from where the trajectory brought the ball the fit finds the centre on the right
+  side of the arc, and that estimate is held (a still ball makes no events, so no later window
+  replaces it);
+- the stamp is the time of the newest event of the cluster: the estimate is the ball's position
+  then (its error against the truth at that time is what `eplcell bench tracker` measures).
 """
 from __future__ import annotations
 
@@ -45,8 +67,16 @@ class TrackerParams:
     window: int = param(20, 2, 255, "filtered events per position estimate")
     radius: int = param(3, 0, 15, "neighbourhood counted around each event (Chebyshev)", "px")
     min_neighbours: int = param(3, 0, 254, "fewest neighbours of a winner that gives a position")
-    centroid: int = param(12, 0, 63, "position = mean of the events this near the winner "
+    centroid: int = param(16, 0, 63, "position = mean of the events this near the winner "
                                      "(0: the winner's address)", "px")
+    mode: int = param(1, 0, 1, "0: the paper's consecutive windows; 1: fresh events (sliding, "
+                               "bounded in time, circle fit)")
+    max_age_us: int = param(50_000, 1_000, 10_000_000, "fresh mode: oldest event in the window, "
+                                                       "relative to the newest", "us")
+    recency_us: int = param(5_000, 0, 10_000_000, "fresh mode: weight exp(-age/this) per event "
+                                                  "(0: equal weights)", "us")
+    ball_radius16: int = param(100, 0, 255, "fresh mode: ball radius on the sensor for the circle "
+                                            "fit (0: weighted centroid)", "1/16 px")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -116,15 +146,161 @@ def _track(ev, bt, bx, by, fill, radius, min_nb, centroid, out):
     return fill, n_out
 
 
+#: fresh mode: a batch longer than this (µs of event time) is evaluated every EVAL_US
+EVAL_US = 1000
+#: the previous estimate seeds the circle fit while younger than this many max_age_us
+PRIOR_AGES = 4
+#: fixed-point iterations of the circle fit (from a seed near one arc it needs 5-8)
+FIT_ITERATIONS = 8
+_NO_PRIOR = -(1 << 62)
+
+
+@numba.njit(cache=True)
+def _fit_circle(rx, ry, cl, wt, nc, sw, fx, fy, r_px):
+    """Centre of the circle of radius r_px through the cluster's events, from the seed (fx, fy):
+    each rim event votes for the point one radius inwards from it, towards the current centre
+    (fixed-point iteration); returns the centre and the weighted mean squared residual."""
+    for _ in range(FIT_ITERATIONS):
+        ax = 0.0
+        ay = 0.0
+        for a in range(nc):
+            j = cl[a]
+            dx = rx[j] - fx
+            dy = ry[j] - fy
+            d = max(np.sqrt(dx * dx + dy * dy), 1e-6)
+            ax += wt[a] * (rx[j] - r_px * dx / d)
+            ay += wt[a] * (ry[j] - r_px * dy / d)
+        fx = ax / sw
+        fy = ay / sw
+    res = 0.0
+    for a in range(nc):
+        j = cl[a]
+        r = np.sqrt((rx[j] - fx) ** 2 + (ry[j] - fy) ** 2) - r_px
+        res += wt[a] * r * r
+    return fx, fy, res / sw
+
+
+#: fs slots (float state of the fresh mode): the last estimate
+_F_CX, _F_CY = range(2)
+
+
+@numba.njit(cache=True)
+def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, recency,
+                    r_px, st, fs, out, n_out):
+    """One estimate from the ring (oldest at head − count, newest at head − 1); returns n_out.
+    st[0]: stamp of the last estimate (or _NO_PRIOR); fs: see _F_*."""
+    size = rt.shape[0]
+    newest = rt[(head - 1) % size]
+    # the window: newest first, while within max_age of the newest
+    m = 0
+    idx = np.empty(size, np.int64)
+    for k in range(count):
+        j = (head - 1 - k) % size
+        if newest - rt[j] > max_age:
+            break
+        idx[m] = j
+        m += 1
+    if m < 2:
+        return n_out
+    best = -1
+    winner = 0
+    for a in range(m - 1, -1, -1):  # oldest first, so ">=" lets the latest win a tie
+        ja = idx[a]
+        count_nb = 0
+        for b in range(m):
+            jb = idx[b]
+            if ja != jb and abs(rx[ja] - rx[jb]) <= radius and abs(ry[ja] - ry[jb]) <= radius:
+                count_nb += 1
+        if count_nb >= best:
+            best = count_nb
+            winner = ja
+    if best < min_nb:
+        return n_out
+    wx, wy = rx[winner], ry[winner]
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    stamp = rt[winner]
+    cl = np.empty(m, np.int64)
+    wt = np.empty(m, np.float64)
+    nc = 0
+    for a in range(m):
+        j = idx[a]
+        if abs(rx[j] - wx) <= cluster and abs(ry[j] - wy) <= cluster:
+            w = 1.0 if recency <= 0 else np.exp(-(newest - rt[j]) / recency)
+            cl[nc] = j
+            wt[nc] = w
+            nc += 1
+            sw += w
+            sx += w * rx[j]
+            sy += w * ry[j]
+            if rt[j] > stamp:
+                stamp = rt[j]
+    cx = sx / sw
+    cy = sy / sw
+    prior = st[0] != _NO_PRIOR and newest - st[0] <= PRIOR_AGES * max_age
+    if r_px > 0.0 and nc >= 3:
+        # seeds: the weighted mean, and the previous estimate when it is recent and near; the
+        # fit with the smaller residual wins (a mirrored solution curves the other way)
+        bx, by, best_r = _fit_circle(rx, ry, cl, wt, nc, sw, cx, cy, r_px)
+        if prior and abs(fs[_F_CX] - cx) <= cluster and abs(fs[_F_CY] - cy) <= cluster:
+            px, py, res = _fit_circle(rx, ry, cl, wt, nc, sw, fs[_F_CX], fs[_F_CY], r_px)
+            if res < best_r:
+                bx, by, best_r = px, py, res
+        if abs(bx - cx) <= cluster and abs(by - cy) <= cluster:  # else: not a disc, keep the mean
+            cx, cy = bx, by
+    st[0] = stamp
+    fs[_F_CX] = cx
+    fs[_F_CY] = cy
+    out[n_out].t = stamp
+    out[n_out].x = wx
+    out[n_out].y = wy
+    out[n_out].neighbours = best
+    out[n_out].cx = cx
+    out[n_out].cy = cy
+    return n_out + 1
+
+
+@numba.njit(cache=True)
+def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px, out):
+    """Fresh mode over one batch: the ring takes every event; an estimate after the batch's
+    last event and whenever EVAL_US of event time passed since the last one.
+    st: [ring head, ring count, time of the last evaluation, stamp of the last estimate];
+    fs: see _F_*."""
+    size = rt.shape[0]
+    head = st[0]
+    count = st[1]
+    n_out = 0
+    prior = st[3:4]
+    n = ev.shape[0]
+    for i in range(n):
+        rt[head] = ev[i].t
+        rx[head] = ev[i].x
+        ry[head] = ev[i].y
+        head = (head + 1) % size
+        if count < size:
+            count += 1
+        t = ev[i].t
+        if i == n - 1 or t - st[2] >= EVAL_US:
+            st[2] = t
+            n_out = _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster,
+                                    max_age, recency, r_px, prior, fs, out, n_out)
+    st[0] = head
+    st[1] = count
+    return n_out
+
+
 class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
     def __init__(self, window: int = 20, radius: int = 3, min_neighbours: int = 0,
                  centroid: int = 0, *, params: TrackerParams | None = None) -> None:
-        """By its arguments, the paper's tracker (no gate, the winner's address); the camera
-        node builds it from its dictionary (``params``), whose defaults add both."""
+        """By its arguments, the paper's tracker (its windows, no gate, the winner's address);
+        the camera node builds it from its dictionary (``params``), whose defaults are the
+        fresh mode with gate and circle fit."""
         self._params = params or TrackerParams(window=window, radius=radius,
-                                               min_neighbours=min_neighbours, centroid=centroid)
+                                               min_neighbours=min_neighbours, centroid=centroid,
+                                               mode=0)
         self._alloc()
 
     def _alloc(self) -> None:
@@ -133,17 +309,20 @@ class Tracker:
         self._bx = np.zeros(w, np.int64)
         self._by = np.zeros(w, np.int64)
         self._fill = 0
+        # fresh mode: ring head, count, last evaluation, last stamp; _F_* (estimate, motion)
+        self._st = np.array([0, 0, _NO_PRIOR, _NO_PRIOR], np.int64)
+        self._fs = np.zeros(2, np.float64)
 
     @property
     def params(self) -> TrackerParams:
         return self._params
 
     def set_params(self, params: TrackerParams | None = None, **changes: int) -> TrackerParams:
-        """Change parameters while running; a new window size drops the partial window."""
+        """Change parameters while running; a new window size or mode drops the window."""
         new = params if params is not None else self._params
         if changes:
             new = new.replace(**changes)
-        resize = new.window != self._params.window
+        resize = new.window != self._params.window or new.mode != self._params.mode
         self._params = new
         if resize:
             self._alloc()
@@ -151,17 +330,39 @@ class Tracker:
 
     def reset(self) -> None:
         self._fill = 0
+        self._st[:] = (0, 0, _NO_PRIOR, _NO_PRIOR)
+        self._fs[:] = 0.0
+
+    @property
+    def fresh(self) -> bool:
+        return self._params.mode == 1
+
+    @property
+    def subpixel(self) -> bool:
+        """Whether cx, cy (not the winner's x, y) are the position."""
+        return self._params.mode == 1 or self._params.centroid > 0
 
     @property
     def pending(self) -> int:
-        """Events waiting in the current, incomplete window."""
-        return self._fill
+        """Events waiting in the current, incomplete window (paper mode; 0 in fresh mode)."""
+        return 0 if self.fresh else self._fill
 
     def positions(self, filtered: np.ndarray) -> np.ndarray:
-        """All positions (POSITION_DTYPE) of the windows this batch completes."""
+        """All positions (POSITION_DTYPE) this batch gives: the windows it completes (paper
+        mode), or one estimate per EVAL_US of its event time and one at its end (fresh)."""
         ev = as_events(filtered)
-        out = np.empty((self._fill + ev.shape[0]) // self._params.window, dtype=POSITION_DTYPE)
         p = self._params
+        if p.mode == 1:
+            if not ev.shape[0]:
+                return np.empty(0, dtype=POSITION_DTYPE)
+            t = ev["t"]
+            span = int(t[-1]) - int(t[0])
+            out = np.empty(span // EVAL_US + 2, dtype=POSITION_DTYPE)
+            n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
+                             p.min_neighbours, p.centroid, p.max_age_us, float(p.recency_us),
+                             p.ball_radius16 / 16.0, out)
+            return out[:n]
+        out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,
                                p.radius, p.min_neighbours, p.centroid, out)
         return out[:n]
@@ -173,4 +374,3 @@ class Tracker:
             return None
         last = pos[-1]
         return Position(int(last["x"]), int(last["y"]), int(last["t"]), int(last["neighbours"]))
-

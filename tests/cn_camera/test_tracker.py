@@ -97,3 +97,91 @@ def test_the_centroid_puts_the_position_between_the_two_edges_of_the_ball():
     assert mean["cx"][0] == pytest.approx(55.0)
     assert mean["cy"][0] == pytest.approx(np.mean([p[1] for p in edges]))
     assert mean["x"][0] == paper["x"][0]  # the winner itself is unchanged
+
+
+# -- fresh mode ----------------------------------------------------------------------------------
+
+def fresh(**changes) -> Tracker:
+    return Tracker(params=TrackerParams().replace(**changes))
+
+
+def _spaced(pts, t0, dt):
+    out = ev(pts, t0)
+    out["t"] = t0 + np.arange(len(pts)) * dt
+    return out
+
+
+def rim(cx: float, cy: float, r: float, angles, t0: int, dt: int = 50) -> np.ndarray:
+    """Events on the rim of a disc (pixel addresses, as a sensor gives them), dt µs apart."""
+    pts = [(int(round(cx + r * np.cos(a))), int(round(cy + r * np.sin(a)))) for a in angles]
+    return _spaced(pts, t0, dt)
+
+
+def test_the_node_defaults_are_the_fresh_mode():
+    p = TrackerParams()
+    assert p.mode == 1 and p.ball_radius16 == 100 and p.min_neighbours == 3
+    assert Tracker().params.mode == 0  # by its arguments: the paper's tracker
+
+
+def test_fresh_mode_gives_a_position_per_batch_stamped_by_its_newest_event():
+    t = fresh()
+    ring = rim(40.0, 50.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 1_000, 20)
+    pos = t.positions(ring[:8])
+    assert len(pos) == 1 and pos["t"][0] == ring["t"][7]  # 8 events, not 20: no wait
+    pos = t.positions(ring[8:])
+    assert len(pos) == 1 and pos["t"][0] == ring["t"][-1]
+    # the whole rim: the fitted circle's centre is the disc's, to a fraction of a pixel
+    assert pos["cx"][0] == pytest.approx(40.0, abs=0.3)
+    assert pos["cy"][0] == pytest.approx(50.0, abs=0.3)
+
+
+def test_fresh_window_is_bounded_in_time():
+    t = fresh(max_age_us=5_000, ball_radius16=0, recency_us=0)
+    old = ev([(20 + i % 3, 20 + i // 3 % 3) for i in range(10)], t0=0)
+    t.positions(old)
+    new = ev([(80 + i % 3, 80 + i // 3 % 3) for i in range(5)], t0=100_000)
+    pos = t.positions(new)
+    # the old cluster is 100 ms older than the newest event: out of the window, not in the mean
+    assert pos["cx"][0] == pytest.approx(np.mean(new["x"]))
+    assert pos["cy"][0] == pytest.approx(np.mean(new["y"]))
+
+
+def test_a_long_batch_gives_one_estimate_per_millisecond():
+    stream = ev([(30 + i % 3, 30 + i // 3 % 3) for i in range(100)])
+    stream["t"] = np.arange(100) * 100  # 10 ms of events
+    pos = fresh().positions(stream)
+    assert 9 <= len(pos) <= 11 and np.all(np.diff(pos["t"])[:-1] >= 1000)
+    assert pos["t"][-1] == stream["t"][-1]  # and one at the batch's end
+
+
+def test_one_arc_the_fit_finds_the_centre_a_centroid_misses():
+    # only the trailing half of the rim (the other half beyond the sensor's border)
+    arc = rim(10.0, 60.0, 6.25, np.linspace(-np.pi / 2, np.pi / 2, 13), 1_000)
+    mean = fresh(ball_radius16=0).positions(arc)
+    fit = fresh().positions(arc)
+    assert abs(mean["cx"][0] - 10.0) > 3.0  # on the arc's side: a radius-ish off
+    assert abs(fit["cx"][0] - 10.0) < 1.0 and abs(fit["cy"][0] - 60.0) < 1.0
+
+
+def test_still_ball_the_previous_estimate_picks_the_side_of_a_straight_arc():
+    t = fresh()
+    # the whole ball seen at (30, 40) ...
+    t.positions(rim(30.0, 40.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20))
+    # ... then it stops at (31, 40): only its left rim fires, a straight column at x = 25
+    col = _spaced([(25, 37 + i % 7) for i in range(7)], 2_000, 100)
+    pos = t.positions(col)
+    assert 29.5 < pos["cx"][0] < 32.0  # the centre behind the column, not 25 - 6.25
+    assert pos["cy"][0] == pytest.approx(40.0, abs=0.5)
+    # a still ball makes no events: the estimate is held (no new position from an empty batch)
+    assert len(t.positions(ev([]))) == 0
+
+
+def test_fresh_gate_and_reset():
+    t = fresh()
+    scatter = ev([(5 + 9 * i, 100 - 7 * i) for i in range(12)])
+    assert len(t.positions(scatter)) == 0  # noise: no winner with 3 neighbours
+    t.positions(ev([(40 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=10_000))
+    t.reset()
+    assert t.pending == 0 and t._st[3] < 0  # no previous estimate after a reset
+    t.set_params(mode=0)
+    assert t.params.mode == 0 and t.pending == 0
