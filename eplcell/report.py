@@ -12,6 +12,13 @@ Sources, each measured where it happens:
   and what each path puts on its network (the camera's PRes on POWERLINK, the vision PC's
   Modbus/TCP exchanges);
 * CPU: the orchestrator's samples of every appliance's process tree;
+* the algorithms' own cost, apart from each appliance's bus, POWERLINK or Modbus work: thread
+  CPU time around the event path's hot-pixel mask + LDSI + tracker (``cn_camera.app.json``) and
+  around the frame path's OpenCV pipeline (``vision_pc.status.json``), per second and per
+  position delivered;
+* where the event path's latency goes, per delivered position: the camera's stamps (plant
+  batching, bus, camera, wait for its PReq) and the panel's (its PRes in -> the drive's PReq
+  out, the panel step);
 * nodes: the final NMT state in each node's status file.
 """
 from __future__ import annotations
@@ -59,6 +66,22 @@ def tracking_error(truth: np.ndarray, settle_s: float) -> tuple[np.ndarray, np.n
     return t[keep], err[keep].astype(float)
 
 
+#: the ball moves / lies still above / below these speeds (mm/s) for the split error figures
+MOVING_MM_S, STILL_MM_S = 50.0, 5.0
+
+
+def error_by_motion(truth: np.ndarray, settle_s: float) -> dict[str, dict]:
+    """Tracking error split by what the ball does: moving (> 50 mm/s) and still (< 5 mm/s)."""
+    if truth.size == 0:
+        return {"moving": _stats(np.zeros(0)), "still": _stats(np.zeros(0))}
+    t = (truth["t_ns"] - truth["t_ns"][0]) / 1e9
+    keep = t >= settle_s
+    err = np.hypot(truth["tcp_x_mm"] - truth["ball_x_mm"],
+                   truth["tcp_y_mm"] - truth["ball_y_mm"])[keep].astype(float)
+    speed = np.hypot(truth["ball_vx_mm_s"], truth["ball_vy_mm_s"])[keep]
+    return {"moving": _stats(err[speed > MOVING_MM_S]), "still": _stats(err[speed < STILL_MM_S])}
+
+
 def capture_latency_ms(pcap: Path, drive_node: int = 2) -> np.ndarray:
     """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp."""
     from appliances.cn_drive.process_data import LAYOUT
@@ -85,6 +108,44 @@ def capture_latency_ms(pcap: Path, drive_node: int = 2) -> np.ndarray:
     return np.array(lat)
 
 
+#: the event path's latency parts, in the order they accrue (camera's, then the panel's)
+LATENCY_PARTS = ("plant_batching", "bus", "camera", "wait_for_preq", "panel_step")
+
+
+def algorithm_cost(cam: dict, vision: dict, cpu_percent: dict[str, float]) -> dict:
+    """Per path, the algorithm's own CPU (µs per second, % of a core, µs per position
+    delivered) beside its appliance's whole process and the difference (node, bus, process)."""
+    out = {}
+    for path, name, what, fig in (
+            ("event", "cn_camera", "hot-pixel mask + LDSI + tracker", cam.get("algorithm")),
+            ("frame", "vision_pc", "OpenCV blob pipeline", vision.get("algorithm"))):
+        up = (fig or {}).get("uptime_s") or (cam.get("uptime_s") if path == "event" else None)
+        if not fig or not up:
+            continue
+        per_s = fig["cpu_ns"] / 1000 / up
+        proc = cpu_percent.get(name)
+        out[path] = {"appliance": name, "algorithm": what, "cpu_us_per_s": per_s,
+                     "percent_of_core": per_s / 1e4,
+                     "cpu_us_per_position": fig.get("cpu_us_per_position"),
+                     "positions_per_s": fig.get("positions_delivered", 0) / up,
+                     "process_percent": proc,
+                     "overhead_percent": None if proc is None else proc - per_s / 1e4,
+                     **({"stage_share": fig["stage_share"]} if "stage_share" in fig else {})}
+    return out
+
+
+def latency_breakdown(cam: dict, panel_lat: dict) -> dict:
+    """The event path's latency parts (ms, p50 / p99 / max over the delivered positions)."""
+    parts = dict(cam.get("latency_parts_us") or {})
+    parts["panel_step"] = panel_lat.get("arrival_to_preq_us") or {}
+    out = {}
+    for k in LATENCY_PARTS:
+        v = parts.get(k) or {}
+        if v.get("n"):
+            out[k] = {"n": v["n"], **{q: v[q] / 1000 for q in ("p50", "p99", "max") if q in v}}
+    return out
+
+
 def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s: float = 5.0,
           capture: Path | None = None) -> tuple[dict, dict]:
     """The report JSON and the arrays the picture needs."""
@@ -96,7 +157,8 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
     t, err = tracking_error(truth, settle_s)
     lat = capture_latency_ms(capture) if capture and capture.exists() else np.zeros(0)
     panel = _json(run_dir / "mn_panel.app.json")
-    panel_lat = panel.get("loop", {}).get("latency", {}).get("sensor_to_preq_us", {})
+    panel_latency = panel.get("loop", {}).get("latency", {})
+    panel_lat = panel_latency.get("sensor_to_preq_us", {})
     if lat.size:
         latency = {"from": "capture: sensor stamp → PReq to the drive (kernel time)",
                    **_stats(lat)}
@@ -129,10 +191,14 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
         "source": source,
         "duration_s": wall,
         "tracking_error_mm": _stats(err, rms=True),
+        "tracking_error_by_motion_mm": error_by_motion(truth, settle_s),
         "latency_ms": latency,
         "data_rate_bytes_per_s": data_rate,
         "cpu_percent": cpu_percent,
         "nodes": nodes,
+        "algorithm_cost": algorithm_cost(cam, vision, cpu_percent),
+        "latency_breakdown_ms": latency_breakdown(cam, panel_latency) if source == "event"
+        else {},
         "panel": {k: panel.get("loop", {}).get(k) for k in (
             "samples_used", "stale_cycles", "no_data_cycles", "out_of_workspace")},
         "raw_events_per_s": score.get("raw_events", 0) / wall,
@@ -149,7 +215,7 @@ def picture(path: Path, report: dict, arrays: dict) -> None:
     import matplotlib.pyplot as plt
 
     truth = arrays["truth"]
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, ax = plt.subplots(1, 4, figsize=(20, 4.5))
     if truth.size:
         ax[0].plot(truth["ball_x_mm"], truth["ball_y_mm"], lw=0.8, label="ball (truth)")
         ax[0].plot(truth["tcp_x_mm"], truth["tcp_y_mm"], lw=0.8, label="robot TCP")
@@ -167,9 +233,36 @@ def picture(path: Path, report: dict, arrays: dict) -> None:
     ax[2].set(xlabel="sensor → actuator PReq (ms)", ylabel="samples",
               title=f"latency p50 {la.get('p50') or float('nan'):.2f} ms, "
                     f"p99 {la.get('p99') or float('nan'):.2f} ms")
+    breakdown_panel(ax[3], report)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def breakdown_panel(ax, report: dict) -> None:
+    """Stacked bars: the event path's latency parts at p50 and at p99, beside the total."""
+    parts = report.get("latency_breakdown_ms") or {}
+    la = report.get("latency_ms") or {}
+    if not parts:
+        ax.text(0.5, 0.5, "latency breakdown: event source only", ha="center", va="center",
+                transform=ax.transAxes)
+        ax.set_axis_off()
+        return
+    for i, q in enumerate(("p50", "p99")):
+        bottom = 0.0
+        for k in LATENCY_PARTS:
+            v = (parts.get(k) or {}).get(q)
+            if v is None:
+                continue
+            ax.bar(i, v, 0.6, bottom=bottom, label=k if i == 0 else None,
+                   color=f"C{LATENCY_PARTS.index(k)}")
+            bottom += v
+        if la.get(q) is not None:
+            ax.plot([i - 0.4, i + 0.4], [la[q]] * 2, "k--", lw=1,
+                    label="measured total" if i == 0 else None)
+    ax.set_xticks([0, 1], ["p50 of each part", "p99 of each part"])
+    ax.set(ylabel="ms", title="where the event latency goes")
+    ax.legend(fontsize=7, loc="upper left")
 
 
 def table(report: dict) -> str:
@@ -184,6 +277,9 @@ def table(report: dict) -> str:
         f"(first {report['settle_s']:.0f} s not scored)",
         f"tracking error (mm)   RMS {f(e.get('rms'))}  p95 {f(e.get('p95'))}  "
         f"max {f(e.get('max'))}  ({e.get('n', 0)} samples)",
+        "  ball moving > 50 mm/s  p50 {}  p95 {};  ball still  p50 {}  p95 {}".format(
+            *(f((report.get("tracking_error_by_motion_mm") or {}).get(m, {}).get(q))
+              for m in ("moving", "still") for q in ("p50", "p95"))),
         f"latency (ms)          p50 {f(la.get('p50'))}  p99 {f(la.get('p99'))}  "
         f"max {f(la.get('max'))}  [{la.get('from', '')}]",
         "data rates (kB/s)     " + "  ".join(f"{k} {v / 1000:.1f}" for k, v in r.items()),
@@ -191,4 +287,14 @@ def table(report: dict) -> str:
                                             for k, v in report["cpu_percent"].items()),
         "nodes                 " + "  ".join(f"{k}:{v}" for k, v in report["nodes"].items()),
     ]
+    for path, a in (report.get("algorithm_cost") or {}).items():
+        lines.append(
+            f"algorithm, {path} path  {a['algorithm']}: {a['cpu_us_per_s']:.0f} CPU-µs/s "
+            f"({a['percent_of_core']:.1f} % of a core), {f(a['cpu_us_per_position'], '{:.1f}')}"
+            f" µs per position ({a['positions_per_s']:.0f}/s); {a['appliance']} process "
+            f"{f(a['process_percent'], '{:.0f}')} %")
+    parts = report.get("latency_breakdown_ms") or {}
+    if parts:
+        lines.append("latency parts p50/p99 (ms)  " + "  ".join(
+            f"{k} {f(v.get('p50'))}/{f(v.get('p99'))}" for k, v in parts.items()))
     return "\n".join(lines)

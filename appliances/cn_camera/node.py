@@ -57,6 +57,13 @@ from epl.sdo.errors import SdoAbortError
 MAX_PENDING = 1000
 #: per-batch cost samples kept for the figures (ring buffer)
 COST_RING = 4096
+#: the algorithm's stages, timed apart from the node's bus and POWERLINK work
+STAGES = ("hot_pixel_mask", "ldsi", "tracker")
+#: a delivered position's latency, in the order it accrues (docs/bench_ldsi.md):
+#: plant_batching: its stamp (newest event used) -> the plant sent the batch (a sensor packet);
+#: bus: sent -> the camera's zenoh callback; camera: callback -> position in the TPDO objects
+#: (inbox wait + filter + tracker); wait_for_preq: -> the next PReq, which takes the PRes out
+LATENCY_PARTS = ("plant_batching", "bus", "camera", "wait_for_preq")
 _U32 = 0xFFFF_FFFF
 _CYCLIC = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
 
@@ -82,10 +89,19 @@ class AppCounters:
     resets: int = 0
     param_writes: int = 0
     held_back: int = 0  # steps deferred because our PReq was due
+    delivered: int = 0  # new positions written to the TPDO objects (one per batch at most)
     cost_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
     cost_n: int = 0
     age_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
     age_n: int = 0
+    #: the algorithm's own cost: thread CPU time of mask + LDSI + tracker, and each stage's
+    #: share of it (wall time inside the stage: perf_counter, cheap; the CPU clock is not)
+    algo_cpu_ns: int = 0
+    stage_ns: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STAGES, 0))
+    #: where a delivered position's latency goes, per position (rings of COST_RING, ns)
+    lat: dict[str, np.ndarray] = field(default_factory=lambda: {
+        k: np.zeros(COST_RING, np.int64) for k in LATENCY_PARTS}, repr=False)
+    lat_n: int = 0
 
 
 class CameraApp:
@@ -102,9 +118,11 @@ class CameraApp:
         self.hot = HotPixelMask(width, height, int(self.values[(P.HOT_LEARN_INDEX, 0)]),
                                 int(self.values[(P.HOT_MIN_HZ_INDEX, 0)]))
         self.counters = AppCounters()
+        self._started = time.monotonic()
         #: the subscriber's stream counters (set by whoever subscribes; mirrored into 0x2030)
         self.bus_stats: StreamStats | None = None
-        self._inbox: collections.deque[np.ndarray] = collections.deque()
+        self._inbox: collections.deque[tuple[np.ndarray, int, int]] = collections.deque()
+        self._unsent: tuple[int, int, int, int] | None = None  # a position not yet in a PRes
         #: readable while batches wait: the node's thread wakes on it (Transport.wake_fds), so
         #: a batch is filtered when it arrives, not at the next PReq (a cycle later)
         self.wake_fd = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
@@ -125,7 +143,7 @@ class CameraApp:
         if len(self._inbox) >= MAX_PENDING:
             self.counters.overflow += 1
             return
-        self._inbox.append(msg["events"])
+        self._inbox.append((msg["events"], msg.t_sent_ns, self.clock_ns()))
         os.eventfd_write(self.wake_fd, 1)
 
     @property
@@ -177,7 +195,7 @@ class CameraApp:
                 pass
             changed = True
             while inbox:
-                self.process(inbox.popleft())
+                self.process(*inbox.popleft())
             self._mirror_status()
         stamp = v[K_STAMP]
         valid = 1 if (v[K_ENABLE] and stamp and self.clock_ns() - stamp <= self._timeout_ns) \
@@ -187,18 +205,30 @@ class CameraApp:
             changed = True
         return changed
 
-    def process(self, events: np.ndarray) -> None:
-        """One zenoh sample: LDSI, tracker, process image. Its cost goes into the ring."""
+    def process(self, events: np.ndarray, sent_ns: int = 0, received_ns: int = 0) -> None:
+        """One zenoh sample: mask, LDSI, tracker, process image. Its cost goes into the ring,
+        its CPU time into algo_cpu_ns; sent_ns / received_ns (the bus message's send time and
+        when the callback had it) give a delivered position's latency parts."""
         t0 = time.perf_counter_ns()
         c, v = self.counters, self.values
         c.batches += 1
         c.events_in += len(events)
         v[K_IN] = c.events_in & _U32
         if v[K_ENABLE] and len(events):
-            out = self.ldsi.process(self.hot(events))
+            cpu0 = time.thread_time_ns()
+            masked = self.hot(events)
+            t1 = time.perf_counter_ns()
+            out = self.ldsi.process(masked)
+            t2 = time.perf_counter_ns()
+            pos = self.tracker.positions(out)
+            t3 = time.perf_counter_ns()
+            c.algo_cpu_ns += time.thread_time_ns() - cpu0
+            st = c.stage_ns
+            st["hot_pixel_mask"] += t1 - t0
+            st["ldsi"] += t2 - t1
+            st["tracker"] += t3 - t2
             c.events_out += len(out)
             v[K_OUT] = c.events_out & _U32
-            pos = self.tracker.positions(out)
             if len(pos):
                 c.positions += len(pos)
                 last = pos[-1]
@@ -208,13 +238,34 @@ class CameraApp:
                 else:
                     v[K_X] = int(last["x"]) * BALL_SCALE
                     v[K_Y] = int(last["y"]) * BALL_SCALE
-                v[K_STAMP] = int(last["t"]) * 1000
+                stamp = int(last["t"]) * 1000
+                if stamp != v[K_STAMP]:
+                    c.delivered += 1
+                    if sent_ns and received_ns:
+                        self._unsent = (stamp, sent_ns, received_ns, self.clock_ns())
+                v[K_STAMP] = stamp
         c.cost_ns[c.cost_n % COST_RING] = time.perf_counter_ns() - t0
         c.cost_n += 1
         if len(events):
             # how old the newest event is when the CN gets to it (plant lag + bus + queue)
             c.age_ns[c.age_n % COST_RING] = self.clock_ns() - int(events["t"][-1]) * 1000
             c.age_n += 1
+
+    def pres_sent(self) -> None:
+        """Our PReq came, so the PRes carrying the last position has left: its latency parts
+        are complete (called from the node's step after each PReq)."""
+        u = self._unsent
+        if u is None:
+            return
+        self._unsent = None
+        stamp, sent, received, done = u
+        c = self.counters
+        k = c.lat_n % COST_RING
+        c.lat["plant_batching"][k] = sent - stamp
+        c.lat["bus"][k] = received - sent
+        c.lat["camera"][k] = done - received
+        c.lat["wait_for_preq"][k] = self.clock_ns() - done
+        c.lat_n += 1
 
     def reset(self) -> None:
         """As after power-up: potentials, tracker window and position (counters keep going)."""
@@ -247,21 +298,30 @@ class CameraApp:
 
     # -- figures -------------------------------------------------------------------------
     def cost_us(self, which: str = "cost") -> dict[str, float]:
-        """Cost per batch (LDSI + tracker + process image; ``which="cost"``) or age of a batch's newest event when processed (``"age"``) over the last
-        COST_RING samples, µs."""
+        """Cost per batch (LDSI + tracker + process image; ``which="cost"``) or age of a batch's
+        newest event when processed (``"age"``) over the last COST_RING samples, µs."""
         c = self.counters
-        ring, total = getattr(c, f"{which}_ns"), getattr(c, f"{which}_n")
-        n = min(total, COST_RING)
-        if not n:
-            return {"n": 0}
-        a = np.sort(ring[:n]) / 1000
-        return {"n": int(total), "p50": float(a[n // 2]), "p99": float(a[int(n * 0.99)]),
-                "max": float(a[-1]), "mean": float(a.mean())}
+        return _ring_stats(getattr(c, f"{which}_ns"), getattr(c, f"{which}_n"))
+
+    def latency_parts_us(self) -> dict[str, dict[str, float]]:
+        """Each part of a delivered position's latency (LATENCY_PARTS), µs."""
+        c = self.counters
+        return {k: _ring_stats(c.lat[k], c.lat_n) for k in LATENCY_PARTS}
+
+    def algorithm(self) -> dict:
+        """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and
+        POWERLINK work: CPU ns in total, per position delivered, and each stage's share."""
+        c = self.counters
+        wall = sum(c.stage_ns.values())
+        return {"cpu_ns": c.algo_cpu_ns, "positions_delivered": c.delivered,
+                "cpu_us_per_position": (c.algo_cpu_ns / 1000 / c.delivered) if c.delivered
+                else None,
+                "stage_share": {k: (v / wall if wall else None) for k, v in c.stage_ns.items()}}
 
     def snapshot(self) -> dict:
         c = self.counters
         return {"batches": c.batches, "events_in": c.events_in, "events_out": c.events_out,
-                "positions": c.positions, "overflow": c.overflow, "resets": c.resets,
+                "positions": c.positions, "positions_delivered": c.delivered, "overflow": c.overflow, "resets": c.resets,
                 "param_writes": c.param_writes, "held_back": c.held_back,
                 "pending": self.pending, "valid": int(self.values[K_VALID]),
                 "ball_px": [self.values[K_X] / BALL_SCALE, self.values[K_Y] / BALL_SCALE],
@@ -272,8 +332,11 @@ class CameraApp:
                 "bus": None if self.bus_stats is None else {
                     "received": self.bus_stats.received, "gaps": self.bus_stats.gaps,
                     "malformed": self.bus_stats.malformed},
+                "uptime_s": time.monotonic() - self._started,
                 "batch_cost_us": self.cost_us("cost"),
-                "batch_age_us": self.cost_us("age")}
+                "batch_age_us": self.cost_us("age"),
+                "algorithm": self.algorithm(),
+                "latency_parts_us": self.latency_parts_us()}
 
 
 class CyclePhase:
@@ -284,12 +347,15 @@ class CyclePhase:
         c = cn.counters
         self._soc, self._preq = c.soc_received, c.preq_received
         self._soc_mono = 0
+        #: set when may_work() saw a new PReq (our PRes left); the caller clears it
+        self.pres_left = False
 
     def may_work(self) -> bool:
         c = self.cn.counters
         if c.preq_received != self._preq:  # our PRes just left: the rest of the cycle is ours
             self._preq, self._soc = c.preq_received, c.soc_received
             self._soc_mono = 0
+            self.pres_left = True
             return True
         if c.soc_received != self._soc:  # a new cycle began and our PReq has not come yet
             if self._soc_mono == 0:
@@ -320,10 +386,24 @@ class CameraNodeHooks:
                                  wake_fds=(self.app.wake_fd,)))
 
     def step(self) -> bool:
-        if not self.phase.may_work():
+        phase = self.phase
+        if not phase.may_work():
             self.app.counters.held_back += 1
             return False
+        if phase.pres_left:
+            phase.pres_left = False
+            self.app.pres_sent()
         return self.app.step()
+
+
+def _ring_stats(ring: np.ndarray, total: int) -> dict[str, float]:
+    """p50 / p99 / max / mean of the last min(total, len(ring)) samples of a ns ring, in µs."""
+    n = min(total, len(ring))
+    if not n:
+        return {"n": 0}
+    a = np.sort(ring[:n]) / 1000
+    return {"n": int(total), "p50": float(a[n // 2]), "p99": float(a[int(n * 0.99)]),
+            "max": float(a[-1]), "mean": float(a.mean())}
 
 
 def warm_up() -> None:

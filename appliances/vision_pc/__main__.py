@@ -22,6 +22,7 @@ def _snapshot(vp) -> dict:
     return {"frames": st.frames, "overwritten": st.overwritten, "bad_frames": st.bad_frames,
             "status": st.status, "param_updates": st.param_updates,
             "proc_ms_p50": t[len(t) // 2] / 1e6 if t else None,
+            "algorithm": st.algorithm(),
             "link": {"connected": vp.link.connected, "exchanges": ln.exchanges, "connects": ln.connects,
                      "connect_failures": ln.connect_failures, "drops": ln.drops, "skipped": ln.skipped,
                      "exceptions": ln.exceptions},

@@ -29,6 +29,17 @@ class VisionStats:
     status: dict[str, int] = field(default_factory=lambda: {s.name: 0 for s in BlobStatus if s})
     param_updates: int = 0
     proc_ns: list[int] = field(default_factory=list, repr=False)
+    #: the algorithm's own cost (the OpenCV pipeline), apart from zenoh and Modbus: thread CPU
+    #: time, and the positions it delivered (frames with a blob)
+    algo_cpu_ns: int = 0
+    delivered: int = 0
+    started: float = field(default_factory=time.monotonic)
+
+    def algorithm(self) -> dict:
+        return {"cpu_ns": self.algo_cpu_ns, "positions_delivered": self.delivered,
+                "uptime_s": time.monotonic() - self.started,
+                "cpu_us_per_position": (self.algo_cpu_ns / 1000 / self.delivered)
+                if self.delivered else None}
 
 
 class VisionProcess:
@@ -55,12 +66,17 @@ class VisionProcess:
         st = self.stats
         img = msg["image"]
         meta = msg["meta"]
+        cpu0 = time.thread_time_ns()
         try:
             res = self.pipeline.process(np.asarray(img))
         except ValueError:
             st.bad_frames += 1
             return
+        finally:
+            st.algo_cpu_ns += time.thread_time_ns() - cpu0
         st.frames += 1
+        if res.status == BlobStatus.OK:
+            st.delivered += 1
         st.status[res.status.name] += 1
         if len(st.proc_ns) < self._keep:
             st.proc_ns.append(res.proc_ns)

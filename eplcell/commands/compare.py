@@ -25,36 +25,60 @@ def _num(v: object, fmt: str = "{:.1f}") -> str:
 def row(report: dict) -> dict:
     """The figures of one run that the comparison shows."""
     err, lat = report.get("tracking_error_mm", {}), report.get("latency_ms", {})
+    by = report.get("tracking_error_by_motion_mm", {})
     rates = report.get("data_rate_bytes_per_s", {})
     src = report.get("source")
     net = rates.get("event_path_powerlink" if src == "event" else "frame_path_modbus")
+    algo = (report.get("algorithm_cost") or {}).get(src) or {}
     return {"rms_mm": err.get("rms"), "p95_mm": err.get("p95"), "max_mm": err.get("max"),
+            "moving_p50_mm": by.get("moving", {}).get("p50"),
+            "moving_p95_mm": by.get("moving", {}).get("p95"),
+            "still_p50_mm": by.get("still", {}).get("p50"),
             "lat_p50_ms": lat.get("p50"), "lat_p99_ms": lat.get("p99"),
             "lat_max_ms": lat.get("max"),
             "sensor_bytes_per_s": rates.get("raw_events" if src == "event" else "frames"),
             "path_bytes_per_s": net,
+            "algo_cpu_us_per_s": algo.get("cpu_us_per_s"),
+            "algo_us_per_position": algo.get("cpu_us_per_position"),
+            "algo_process_percent": algo.get("process_percent"),
+            "latency_breakdown_ms": report.get("latency_breakdown_ms") or {},
             "cpu_total": sum((report.get("cpu_percent") or {}).values()) or None,
             "nodes": report.get("nodes")}
 
 
 def table(results: dict[str, dict[str, dict]]) -> str:
-    head = (f"{'speed':7s} {'source':6s} {'RMS mm':>7s} {'p95 mm':>7s} {'lat p50':>8s} "
-            f"{'lat p99':>8s} {'lat max':>8s} {'sensor kB/s':>12s} {'to panel kB/s':>14s} "
-            f"{'CPU %':>6s}")
+    head = (f"{'speed':7s} {'source':6s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
+            f"{'still p50':>9s} {'lat p50':>8s} {'lat p99':>8s} {'lat max':>8s} "
+            f"{'sensor kB/s':>11s} {'to panel kB/s':>13s} {'algo CPU-µs/s':>13s} "
+            f"{'µs/position':>11s} {'CPU %':>6s}")
     lines = [head, "-" * len(head)]
     for speed, by_src in results.items():
         for src, r in by_src.items():
             lines.append(
-                f"{speed:7s} {src:6s} {_num(r['rms_mm']):>7s} {_num(r['p95_mm']):>7s} "
+                f"{speed:7s} {src:6s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
+                f"{_num(r.get('moving_p95_mm')):>6s} {_num(r.get('still_p50_mm')):>9s} "
                 f"{_num(r['lat_p50_ms'], '{:.2f}'):>8s} {_num(r['lat_p99_ms'], '{:.2f}'):>8s} "
                 f"{_num(r['lat_max_ms'], '{:.2f}'):>8s} "
-                f"{_num((r['sensor_bytes_per_s'] or 0) / 1000):>12s} "
-                f"{_num((r['path_bytes_per_s'] or 0) / 1000):>14s} {_num(r['cpu_total'], '{:.0f}'):>6s}")
+                f"{_num((r['sensor_bytes_per_s'] or 0) / 1000):>11s} "
+                f"{_num((r['path_bytes_per_s'] or 0) / 1000):>13s} "
+                f"{_num(r.get('algo_cpu_us_per_s'), '{:.0f}'):>13s} "
+                f"{_num(r.get('algo_us_per_position'), '{:.1f}'):>11s} "
+                f"{_num(r['cpu_total'], '{:.0f}'):>6s}")
         ev, fr = by_src.get("event"), by_src.get("frame")
         if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
+            algo = ""
+            if ev.get("algo_cpu_us_per_s") and fr.get("algo_cpu_us_per_s"):
+                algo = (f"; algorithm CPU x{fr['algo_cpu_us_per_s'] / ev['algo_cpu_us_per_s']:.1f}"
+                        f" per second, x{(fr.get('algo_us_per_position') or 0) / (ev.get('algo_us_per_position') or 1):.0f}"
+                        " per position")
             lines.append(f"{'':7s} frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
                          f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
-                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}")
+                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}{algo}")
+        parts = (ev or {}).get("latency_breakdown_ms") or {}
+        if parts:
+            lines.append(f"{'':7s} event latency parts p50/p99 ms: " + ", ".join(
+                f"{k} {_num(v.get('p50'), '{:.2f}')}/{_num(v.get('p99'), '{:.2f}')}"
+                for k, v in parts.items()))
     return "\n".join(lines)
 
 

@@ -2,6 +2,7 @@
 parameter writes (as the SDO server makes them) and their limits."""
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -299,3 +300,31 @@ def test_work_waits_between_soc_and_our_preq_only() -> None:
     assert not phase.may_work()
     time.sleep(0.001)
     assert phase.may_work()
+
+
+def test_algorithm_cost_and_latency_parts_are_measured(stream) -> None:
+    data, msgs = stream
+    app, clock = make_app()
+    for m in msgs[:300]:
+        m = dataclasses.replace(m, t_sent_ns=m.t_data_ns)  # sent as its tick ended
+        clock.t = int(m.t_sent_ns) + 200_000  # the callback: 0.2 ms after the plant sent it
+        app.on_message(m)
+        clock.t += 100_000  # the node gets to it 0.1 ms later
+        app.step()
+        clock.t += 300_000  # and its PReq comes 0.3 ms after that
+        app.pres_sent()
+    c = app.counters
+    assert 0 < c.delivered <= c.positions and c.algo_cpu_ns > 0
+    a = app.snapshot()["algorithm"]
+    assert a["positions_delivered"] == c.delivered
+    assert a["cpu_us_per_position"] == pytest.approx(c.algo_cpu_ns / 1000 / c.delivered)
+    assert sum(a["stage_share"].values()) == pytest.approx(1.0)
+    parts = app.latency_parts_us()
+    assert parts["bus"]["p50"] == pytest.approx(200.0)
+    assert parts["camera"]["p50"] == pytest.approx(100.0)
+    assert parts["wait_for_preq"]["p50"] == pytest.approx(300.0)
+    # the stamp is an event of the batch: before the plant sent it, by under a batch and a bit
+    assert 0 <= parts["plant_batching"]["p50"] < 2000
+    assert parts["bus"]["n"] == c.delivered
+    app.pres_sent()  # no new position since: nothing more is recorded
+    assert app.latency_parts_us()["bus"]["n"] == c.delivered
