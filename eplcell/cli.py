@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "record": "eplcell.commands.record",
     "fault": "eplcell.commands.fault",
     "compare": "eplcell.commands.compare",
+    "track": "eplcell.commands.track",
 }
 
 

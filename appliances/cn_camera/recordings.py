@@ -1,4 +1,5 @@
-"""Event recordings in and out: AEDAT4 (through dv-processing), NumPy .npy/.npz and CSV.
+"""Event recordings in and out: AEDAT4 (through dv-processing), AEDAT 2.0 and 3.1 (aedat.py),
+NumPy .npy/.npz and CSV.
 
 Readers stream chunks of EVENT_DTYPE events so large files never sit in memory twice, and report
 progress in their own units (bytes, events or µs of recording) for a progress bar. Conventions:
@@ -9,6 +10,10 @@ progress in their own units (bytes, events or µs of recording) for a progress b
   arrays in an .npz); otherwise the caller decides (`Recording.width` is None).
 - A malformed CSV row (wrong field count, not a number) or a non-finite value in a float array
   is counted in `dropped` and skipped; a file that cannot be read at all raises RecordingError.
+- ``.aedat`` is AEDAT 2.0, 3.x or 4 by its first line; what an AEDAT 2.0 / 3.x reader skips
+  (truncated records, invalid or out-of-order events, special and non-polarity records) is
+  counted by reason in `skips` (the malformed ones in `dropped` too). Written, ``.aedat`` is
+  AEDAT 2.0 (the DVS128 layout for a 128×128 sensor), which jAER and AedatTools read.
 """
 from __future__ import annotations
 
@@ -23,7 +28,10 @@ import numpy as np
 
 from appliances.common.events import EVENT_DTYPE
 
-FORMATS = {".aedat4": "aedat4", ".npy": "npy", ".npz": "npz", ".csv": "csv", ".txt": "csv"}
+FORMATS = {".aedat4": "aedat4", ".aedat": "aedat", ".npy": "npy", ".npz": "npz",
+           ".csv": "csv", ".txt": "csv"}
+#: AEDAT 2.0 / 3.x skips that are malformed input (the others are records of other kinds)
+MALFORMED_SKIPS = ("truncated_bytes", "truncated_events", "invalid", "out_of_order")
 CHUNK_EVENTS = 1 << 20
 _ALIASES = {"t": ("t", "timestamp", "ts"), "x": ("x",), "y": ("y",), "p": ("p", "polarity", "pol")}
 
@@ -59,6 +67,8 @@ class EventReader:
     total: int = 0  # progress units for the whole file
     units: str = "events"
     dropped: int = 0
+    skips: dict[str, int] = field(default_factory=dict)  # by reason (AEDAT 2.0 / 3.x)
+    sensor: Optional[str] = None  # the sensor the file names, if it does
     _chunks: Iterator[tuple[np.ndarray, int]] = field(default_factory=lambda: iter(()),
                                                       repr=False)
 
@@ -73,7 +83,8 @@ def open_events(path: str | os.PathLike, chunk: int = CHUNK_EVENTS) -> EventRead
     kind = format_of(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
-    opener = {"aedat4": _open_aedat4, "npy": _open_npy, "npz": _open_npz, "csv": _open_csv}[kind]
+    opener = {"aedat4": _open_aedat4, "aedat": _open_aedat, "npy": _open_npy, "npz": _open_npz,
+              "csv": _open_csv}[kind]
     return opener(path, chunk)
 
 
@@ -125,6 +136,37 @@ def _open_aedat4(path: Path, chunk: int) -> EventReader:
             advance = int(ev["t"][-1]) - last
             last = int(ev["t"][-1])
             yield ev, max(advance, 0)
+
+    reader._chunks = gen()
+    return reader
+
+
+def _open_aedat(path: Path, chunk: int) -> EventReader:
+    """AEDAT 2.0 / 3.x (aedat.py), or AEDAT 4 under the .aedat name (dv-processing)."""
+    from appliances.cn_camera import aedat
+
+    version = aedat.sniff_version(path)
+    if version is not None and version.startswith("4"):
+        return _open_aedat4(path, chunk)
+    fh = open(path, "rb")
+    try:
+        head = aedat.read_header(fh, path)
+    except aedat.AedatError as exc:
+        fh.close()
+        raise RecordingError(str(exc)) from None
+    size = path.stat().st_size
+    reader = EventReader(path, head.width, head.height, total=max(size - head.data_offset, 1),
+                         units="bytes", sensor=head.sensor)
+    walk = aedat.iter_aedat2 if head.version.startswith("2") else aedat.iter_aedat3
+
+    def gen() -> Iterator[tuple[np.ndarray, int]]:
+        with fh:
+            try:
+                yield from walk(fh, head, path, chunk, reader.skips)
+            except aedat.AedatError as exc:
+                raise RecordingError(str(exc)) from None
+            finally:
+                reader.dropped += sum(reader.skips.get(k, 0) for k in MALFORMED_SKIPS)
 
     reader._chunks = gen()
     return reader
@@ -309,6 +351,13 @@ def write_events(path: str | os.PathLike, events: np.ndarray, width: int, height
     try:
         if kind == "aedat4":
             _write_aedat4(path, events, width, height)
+        elif kind == "aedat":
+            from appliances.cn_camera.aedat import AedatError, write_aedat2
+
+            try:
+                write_aedat2(path, events, width, height)
+            except AedatError as exc:
+                raise RecordingError(f"{path}: {exc}") from None
         elif kind == "npy":
             np.save(path, events)
         elif kind == "npz":

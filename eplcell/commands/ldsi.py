@@ -44,7 +44,8 @@ def build_params(preset: str, settings: tuple[str, ...]) -> LdsiParams:
 @click.argument("input_path", metavar="INPUT",
                 type=click.Path(exists=True, dir_okay=False, readable=True))
 @click.option("-o", "--output", "output_path", required=True, type=click.Path(dir_okay=False),
-              help="Output file: .aedat4, .npy, .npz or .csv (by extension).")
+              help="Output file: .aedat4, .aedat (AEDAT 2.0), .npy, .npz or .csv (by "
+                   "extension).")
 @click.option("--preset", type=click.Choice(list(PRESETS)), default=DEFAULT_PRESET,
               show_default=True, help="Filtering level.")
 @click.option("--set", "settings", multiple=True, metavar="NAME=VALUE",
@@ -59,7 +60,8 @@ def build_params(preset: str, settings: tuple[str, ...]) -> LdsiParams:
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def command(input_path: str, output_path: str, preset: str, settings: tuple[str, ...],
             width: int | None, height: int | None, split_polarity: bool, as_json: bool) -> None:
-    """Filter an event recording (AEDAT4, .npy, .npz or CSV t,x,y,p) with LDSI."""
+    """Filter an event recording (AEDAT 4, AEDAT 2.0 / 3.1 .aedat, .npy, .npz or CSV
+    t,x,y,p) with LDSI."""
     import os
 
     from appliances.cn_camera.offline import filter_recording
@@ -108,3 +110,6 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
     if report.dropped or report.border:
         click.echo(f"dropped    {report.dropped:,} malformed record(s); {report.border:,} on the "
                    "sensor border (no Dlayer unit)")
+    if report.skips:
+        click.echo("skipped    " + ", ".join(f"{k.replace('_', ' ')} {v:,}"
+                                             for k, v in report.skips.items()))

@@ -8,6 +8,8 @@ Formats, chosen by the file name:
 - ``.aedat4`` (iniVation, written with dv-processing; DV, dv-processing and tonic read it):
   stream ``events`` 128x128 and with --frames ``frames`` 640x480. AEDAT4 has no per-event
   label, so labels and truth go to ``FILE.labels.npz`` beside it (index-aligned with the events).
+- ``.aedat`` (AEDAT 2.0, DVS128 address layout: jAER, AedatTools and tonic read it): events
+  only (no frames), labels and truth beside it as for AEDAT4.
 Live (default) it subscribes to a running plant; --offline runs the plant in-process instead
 (seeded, valves from a cn_io path), as fast as it can.
 """
@@ -108,7 +110,7 @@ def write_aedat4(path: pathlib.Path, events: np.ndarray, frames: np.ndarray | No
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), required=True,
               help="seconds to record")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), required=True,
-              help="FILE.npz or FILE.aedat4")
+              help="FILE.npz, FILE.aedat4 or FILE.aedat (AEDAT 2.0)")
 @click.option("--frames/--no-frames", default=False, show_default=True, help="also the frames")
 @click.option("--connect", multiple=True, default=[bus.PLANT_ENDPOINT], show_default=True,
               help="zenoh endpoint of the plant (repeatable)")
@@ -120,8 +122,11 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
             seed: int, path_name: str, speed: str) -> None:
     """Record the event stream with ground-truth labels (and frames)."""
     out_path = pathlib.Path(output)
-    if out_path.suffix not in (".npz", ".aedat4"):
-        raise click.BadParameter("must end in .npz or .aedat4", param_hint="-o")
+    if out_path.suffix not in (".npz", ".aedat4", ".aedat"):
+        raise click.BadParameter("must end in .npz, .aedat4 or .aedat", param_hint="-o")
+    if out_path.suffix == ".aedat" and frames:
+        raise click.BadParameter("AEDAT 2.0 (.aedat) holds events only: no --frames",
+                                 param_hint="--frames")
     for ep in connect:
         if "/" not in ep or ":" not in ep:
             raise click.BadParameter(f"{ep!r} is not a zenoh endpoint", param_hint="--connect")
@@ -131,7 +136,13 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
     if out_path.suffix == ".npz":
         np.savez_compressed(out_path, **data)
     else:
-        write_aedat4(out_path, data["events"], data.get("frames"), data.get("frame_meta"))
+        if out_path.suffix == ".aedat":
+            from appliances.cn_camera.aedat import write_aedat2
+            from appliances.common.geometry import EVENT_CAMERA
+
+            write_aedat2(out_path, data["events"], EVENT_CAMERA.width, EVENT_CAMERA.height)
+        else:
+            write_aedat4(out_path, data["events"], data.get("frames"), data.get("frame_meta"))
         np.savez_compressed(out_path.with_name(out_path.name + ".labels.npz"),
                             labels=data["labels"], truth=data["truth"])
     click.echo(f"{out_path}: {len(data['events'])} events"
