@@ -78,6 +78,7 @@ class AedatHeader:
     width: Optional[int]
     height: Optional[int]
     layout: str  # AEDAT 2.0 address layout: "dvs128" or "davis" ("davis" for 3.x: unused)
+    time_offset_us: int = 0  # "# Time-Offset-us:" (our AEDAT 2.0 writer's), added back
 
 
 def sniff_version(path: str | Path) -> Optional[str]:
@@ -112,6 +113,7 @@ def read_header(fh: BinaryIO, path: Path) -> AedatHeader:
                          "by its .aedat4 extension)")
     sensor = None
     size = None
+    offset = 0
     while True:
         pos = fh.tell()
         if pos > MAX_HEADER_BYTES:
@@ -128,6 +130,11 @@ def read_header(fh: BinaryIO, path: Path) -> AedatHeader:
         if major == 3 and text.startswith("#!END-HEADER"):
             break
         low = text.lower()
+        if low.startswith("# time-offset-us:"):
+            try:
+                offset = int(text.split(":", 1)[1])
+            except ValueError:
+                raise AedatError(f"{path}: bad header line {text.strip()!r}") from None
         if sensor is None and ("aechip" in low or low.startswith("#source")
                                or low.startswith("#-source")):
             sensor = _sensor_from(text)
@@ -138,7 +145,7 @@ def read_header(fh: BinaryIO, path: Path) -> AedatHeader:
     if sensor is None and size is not None:  # e.g. "# AEChip: DAVIS 320x240" (our writer)
         w, h = size
         layout = "dvs128" if (w, h) == (128, 128) else "davis"
-    return AedatHeader(version, fh.tell(), sensor, w, h, layout)
+    return AedatHeader(version, fh.tell(), sensor, w, h, layout, offset)
 
 
 # --- decoding (pure functions over numpy arrays) ---------------------------------------------
@@ -230,7 +237,7 @@ def iter_aedat2(fh: BinaryIO, head: AedatHeader, path: Path, chunk: int,
         rec = np.frombuffer(raw[:whole], dtype=_REC2)
         keep, x, y, p = decode_aedat2(rec["addr"], head.layout)
         skips["special"] = skips.get("special", 0) + int((~keep).sum())
-        t = order.unwrap(rec["ts"])
+        t = order.unwrap(rec["ts"]) + head.time_offset_us
         ok = order.keep(t[keep])
         ev = _events(t[keep][ok], x[keep][ok], y[keep][ok], p[keep][ok])
         yield ev, len(raw)
@@ -300,7 +307,10 @@ def iter_aedat3(fh: BinaryIO, head: AedatHeader, path: Path, chunk: int,
 
 
 def write_aedat2(path: str | Path, events: np.ndarray, width: int, height: int) -> None:
-    """AEDAT 2.0: the DVS128 layout for a 128×128 sensor, the DAVIS layout otherwise."""
+    """AEDAT 2.0: the DVS128 layout for a 128×128 sensor, the DAVIS layout otherwise. Times
+    that do not fit its 32-bit µs (e.g. µs since the epoch) start from 0 at the first event
+    (as iniVation's aedat4to2 does); the header line "# Time-Offset-us:" says by how much
+    and read_header adds it back."""
     layout = "dvs128" if (width, height) == (128, 128) else "davis"
     known = {(240, 180): "DAVIS240C", (346, 260): "DAVIS346B", (640, 480): "DAVIS640"}
     chip = "DVS128" if layout == "dvs128" else known.get((width, height),
@@ -308,7 +318,11 @@ def write_aedat2(path: str | Path, events: np.ndarray, width: int, height: int) 
     addr = encode_aedat2(events["x"], events["y"], events["p"], layout)
     rec = np.empty(len(events), dtype=_REC2)
     rec["addr"] = addr
-    rec["ts"] = (events["t"].astype(np.int64) & 0xFFFF_FFFF).astype(np.uint32)
+    t = events["t"].astype(np.int64)
+    offset = 0
+    if len(t) and (t.min() < 0 or t.max() > 0xFFFF_FFFF):
+        offset = int(t[0])
+    rec["ts"] = ((t - offset) & 0xFFFF_FFFF).astype(np.uint32)
     with open(path, "wb") as fh:
         fh.write(b"#!AER-DAT2.0\r\n")
         fh.write(b"# This is a raw AE data file written by eplcell\r\n")
@@ -316,6 +330,8 @@ def write_aedat2(path: str | Path, events: np.ndarray, width: int, height: int) 
                  b"for each event\r\n")
         fh.write(b"# Timestamps tick is 1 us\r\n")
         fh.write(f"# AEChip: {chip}\r\n".encode())
+        if offset:
+            fh.write(f"# Time-Offset-us: {offset}\r\n".encode())
         fh.write(b"# End of ASCII Header\r\n")
         fh.write(rec.tobytes())
 
