@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from appliances.cn_camera.ldsi import Ldsi, warm_up
-from appliances.cn_camera.presets import PRESETS
+from appliances.cn_camera.presets import PRESETS, SENSOR_PRESETS, presets_for
 from appliances.cn_camera.recordings import from_dv_store, to_dv_store
 from appliances.cn_camera.synthetic import BallScene, SceneData, generate
 from appliances.cn_camera.tracker import Tracker
@@ -195,6 +195,51 @@ def quality(noise_levels: list[float], duration_s: float, seed: int) -> list[dic
     return rows
 
 
+def real_recording(path: str, hot_learn_ms: int, window: int, centroid: int,
+                   ball_radius16: int) -> dict:
+    """Each preset on a real sensor's recording: LDSI's reduction beside BAF's (2 and 10 ms, the
+    same events), and whether the tracker still follows the object: its track on LDSI's output
+    against its track on the raw events (agreement, and the share of time with a position)."""
+    from appliances.cn_camera.offline import track_recording
+    from appliances.cn_camera.recordings import read_events
+    from appliances.cn_camera.tracker import TrackerParams
+
+    ev, reader = read_events(path)
+    w, h = reader.width or 128, reader.height or 128
+    store = to_dv_store(ev)
+    tp = TrackerParams().replace(window=window, centroid=centroid, ball_radius16=ball_radius16)
+    rows = {"recording": path, "sensor": [w, h], "events": int(len(ev)),
+            "duration_s": float((ev["t"][-1] - ev["t"][0]) / 1e6) if len(ev) else 0.0,
+            "baf_kept": {f"{ms} ms": baf(store, w, h, ms * 1000).size() / len(ev)
+                         for ms in (2, 10)},
+            "presets": {}}
+    own, _ = presets_for(reader.sensor)
+    sets = {"plant": PRESETS, **({own: SENSOR_PRESETS[own]} if own != "plant" else {})}
+    runs = [(f"{set_name} {name}", params) for set_name, table in sets.items()
+            for name, params in table.items()]
+    for label, params in runs:
+        rep, _, _ = track_recording(path, params, tp, hot_learn_ms=hot_learn_ms)
+        rows["presets"][label] = {
+            "kept": 1.0 - rep.reduction, "positions": rep.positions,
+            "positions_raw": rep.positions_raw, "coverage": rep.coverage,
+            "coverage_raw": rep.coverage_raw, "agreement_px": rep.agreement_px,
+            "hot_pixels": rep.hot_pixels}
+    return rows
+
+
+def _print_real(r: dict) -> None:
+    click.echo(f"\n{r['recording']}: {r['events']:,} events, {r['duration_s']:.2f} s, "
+               f"{r['sensor'][0]}×{r['sensor'][1]}; BAF kept "
+               + ", ".join(f"{k} {v:.3f}" for k, v in r["baf_kept"].items()))
+    click.echo(f"  {'preset':16s} {'kept':>6s} {'positions':>9s} {'fresh %':>8s} "
+               f"{'raw: positions':>14s} {'fresh %':>8s} {'LDSI to raw track p50/p95 px':>29s}")
+    for name, m in r["presets"].items():
+        a = m["agreement_px"]
+        agree = ("-" if a["p50"] is None else f"{a['p50']:.1f} / {a['p95']:.1f}")
+        click.echo(f"  {name:16s} {m['kept']:6.3f} {m['positions']:9d} {100 * m['coverage']:8.0f} "
+                   f"{m['positions_raw']:14d} {100 * m['coverage_raw']:8.0f} {agree:>29s}")
+
+
 def _print_text(result: dict) -> None:
     tp = result["throughput"]
     click.echo(f"throughput: {tp['events']:,} plant-like events ({tp['scene_s']} s scene, "
@@ -249,10 +294,37 @@ def _levels(text: str) -> list[float]:
               help="Length of each quality scene.")
 @click.option("--quality/--no-quality", "with_quality", default=True, show_default=True)
 @click.option("--seed", default=1, show_default=True)
+@click.option("--recording", "recordings", multiple=True, type=click.Path(exists=True,
+              dir_okay=False), help="A real sensor's recording: each preset's reduction beside "
+              "BAF's and the tracker on LDSI vs on the raw events (repeatable; skips the "
+              "synthetic runs).")
+@click.option("--hot-learn-ms", default=2000, show_default=True, type=click.IntRange(0, 60_000),
+              help="--recording: the hot-pixel mask's learning time.")
+@click.option("--track-window", default=20, show_default=True, type=click.IntRange(2, 255),
+              help="--recording: tracker window (a large object needs more events).")
+@click.option("--track-centroid", default=16, show_default=True, type=click.IntRange(0, 63),
+              help="--recording: px round the winner that count.")
+@click.option("--track-ball16", default=0, show_default=True, type=click.IntRange(0, 255),
+              help="--recording: circle radius in 1/16 px (0: weighted mean).")
 @click.option("--json", "as_json", is_flag=True)
 def command(events: int, repeat: int, noise_levels: str, scene_s: float, with_quality: bool,
-            seed: int, as_json: bool) -> None:
+            seed: int, recordings: tuple[str, ...], hot_learn_ms: int, track_window: int,
+            track_centroid: int, track_ball16: int, as_json: bool) -> None:
     """LDSI throughput per preset vs dv-processing's BAF, and filtering/tracking quality."""
+    if recordings:
+        from appliances.cn_camera.recordings import RecordingError
+
+        try:
+            real = [real_recording(r, hot_learn_ms, track_window, track_centroid, track_ball16)
+                    for r in recordings]
+        except RecordingError as exc:
+            raise click.ClickException(str(exc)) from None
+        if as_json:
+            click.echo(json.dumps({"recordings": real}, indent=2))
+        else:
+            for r in real:
+                _print_real(r)
+        return
     levels = _levels(noise_levels)
     result = {"machine_note": "2 shared cores; figures are noisy",
               "throughput": throughput(events, repeat, seed)}

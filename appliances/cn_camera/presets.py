@@ -36,6 +36,34 @@ PRESETS: Mapping[str, LdsiParams] = MappingProxyType({
 
 DEFAULT_PRESET = "medium"
 
+#: per-sensor preset sets, by the sensor name a recording gives (aedat.SENSORS' names). The
+#: plant's presets above suit a 128×128 sensor at a few tens of k events/s; on a real VGA-class
+#: sensor (iniVation DVXplorer, 320×240 in its sample, ~190 k events/s, a moving person) their
+#: "high" (three events at a pixel within 3 ms) keeps 0.1 % of the events and loses the person
+#: (docs/bench_ldsi.md, "Real sensor files"). The set below keeps 34 / 14 / 4 % there and the
+#: tracker's position on LDSI's output stays with the one on the raw events. Chosen on one
+#: 0.59 s recording: a starting point for such sensors, not a calibration.
+SENSOR_PRESETS: Mapping[str, Mapping[str, LdsiParams]] = MappingProxyType({
+    "plant": PRESETS,
+    "dvxplorer": MappingProxyType({
+        "low": PRESETS["low"],
+        "medium": LdsiParams(ERCO=1, TCE=2, DERP=1, ERCN=2, ERNC=1, TNE=8, DERC=1, MTR=20_000,
+                             DL=1),
+        "high": LdsiParams(ERCO=1, TCE=2, DERP=1, ERCN=2, ERNC=1, TNE=10, DERC=1, MTR=10_000,
+                           DL=1),
+    }),
+})
+#: sensor names (aedat.SENSORS) that take another set than the plant's
+SENSOR_PRESET_OF: Mapping[str, str] = MappingProxyType({
+    "dvxplorer": "dvxplorer", "dvxplorerlite": "dvxplorer", "dvxplorer_lite": "dvxplorer",
+    "davis346": "dvxplorer", "davis640": "dvxplorer"})
+
+
+def presets_for(sensor: str | None) -> tuple[str, Mapping[str, LdsiParams]]:
+    """(set name, presets) for a recording's sensor: its own set where one is shipped."""
+    name = SENSOR_PRESET_OF.get(sensor or "", "plant")
+    return name, SENSOR_PRESETS[name]
+
 
 def preset(name: str) -> LdsiParams:
     """The named preset; ValueError listing the valid names otherwise."""

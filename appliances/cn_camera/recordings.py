@@ -117,8 +117,10 @@ def _open_aedat4(path: Path, chunk: int) -> EventReader:
         raise RecordingError(f"{path}: AEDAT4 file has no event stream")
     resolution = rec.getEventResolution()
     t0, t1 = rec.getTimeRange()
+    from appliances.cn_camera.aedat import _sensor_from
+
     reader = EventReader(path, *(resolution or (None, None)), total=max(int(t1 - t0), 1),
-                         units="us")
+                         units="us", sensor=_sensor_from(rec.getCameraName() or ""))
 
     def gen() -> Iterator[tuple[np.ndarray, int]]:
         last = t0

@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from typing import Mapping
+
 from appliances.cn_camera.ldsi import LDSI_LIMITS, LdsiParams
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
 
@@ -32,12 +34,37 @@ def parse_setting(text: str) -> tuple[str, int]:
     return name, int(number)
 
 
-def build_params(preset: str, settings: tuple[str, ...]) -> LdsiParams:
+def build_params(preset: str, settings: tuple[str, ...],
+                 table: Mapping[str, LdsiParams] = PRESETS) -> LdsiParams:
     changes = dict(parse_setting(s) for s in settings)
     try:
-        return PRESETS[preset].replace(**changes)
+        return table[preset].replace(**changes)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--set") from None
+
+
+def preset_table(choice: str, path: str) -> tuple[str, Mapping[str, LdsiParams]]:
+    """The preset set --presets-for names; "auto": the recording's sensor's own, if shipped."""
+    from appliances.cn_camera.presets import SENSOR_PRESETS, presets_for
+    from appliances.cn_camera.recordings import RecordingError, open_events
+
+    if choice != "auto":
+        return choice, SENSOR_PRESETS[choice]
+    try:
+        sensor = open_events(path).sensor
+    except RecordingError as exc:
+        raise click.ClickException(str(exc)) from None
+    return presets_for(sensor)
+
+
+def presets_option(f):
+    from appliances.cn_camera.presets import SENSOR_PRESETS
+
+    return click.option(
+        "--presets-for", "presets_for", default="auto", show_default=True,
+        type=click.Choice(["auto", *SENSOR_PRESETS]),
+        help="Which sensor's preset set: auto takes the recording's sensor's own where one is "
+             "shipped (e.g. dvxplorer), else the plant's.")(f)
 
 
 @click.command("ldsi")
@@ -57,9 +84,11 @@ def build_params(preset: str, settings: tuple[str, ...]) -> LdsiParams:
               help="Sensor height when the file does not record it [default: 128].")
 @click.option("--split-polarity", is_flag=True,
               help="Separate layers for ON and OFF events (default: polarity ignored).")
+@presets_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def command(input_path: str, output_path: str, preset: str, settings: tuple[str, ...],
-            width: int | None, height: int | None, split_polarity: bool, as_json: bool) -> None:
+            width: int | None, height: int | None, split_polarity: bool, presets_for: str,
+            as_json: bool) -> None:
     """Filter an event recording (AEDAT 4, AEDAT 2.0 / 3.1 .aedat, .npy, .npz or CSV
     t,x,y,p) with LDSI."""
     import os
@@ -67,7 +96,8 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
     from appliances.cn_camera.offline import filter_recording
     from appliances.cn_camera.recordings import RecordingError, format_of
 
-    params = build_params(preset, settings)
+    table_name, table = preset_table(presets_for, input_path)
+    params = build_params(preset, settings, table)
     try:
         format_of(output_path)
     except RecordingError as exc:
@@ -95,13 +125,15 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
             bar.__exit__(None, None, None)
 
     if as_json:
-        click.echo(json.dumps({"preset": preset, **report.as_dict()}, indent=2))
+        click.echo(json.dumps({"preset": preset, "presets_for": table_name,
+                               **report.as_dict()}, indent=2))
         return
     p = report.params
     click.echo(f"input      {report.input}  ({report.width}×{report.height}, sensor size from "
                f"{report.sensor_from})")
     click.echo(f"output     {report.output}")
-    click.echo(f"preset     {preset}: " + " ".join(f"{k}={v}" for k, v in p.items()))
+    click.echo(f"preset     {preset} ({table_name} set): "
+               + " ".join(f"{k}={v}" for k, v in p.items()))
     click.echo(f"events in  {report.events_in:,}")
     click.echo(f"events out {report.events_out:,}")
     click.echo(f"reduction  {100 * report.reduction:.1f} %")

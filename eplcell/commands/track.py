@@ -14,7 +14,7 @@ import click
 
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
 from appliances.cn_camera.tracker import TRACKER_LIMITS, TrackerParams
-from eplcell.commands.ldsi import PROGRESS_BYTES, build_params
+from eplcell.commands.ldsi import PROGRESS_BYTES, build_params, preset_table, presets_option
 
 
 @click.command("track")
@@ -44,18 +44,20 @@ from eplcell.commands.ldsi import PROGRESS_BYTES, build_params
               help="Sensor width when the file does not record it [default: 128].")
 @click.option("--height", type=click.IntRange(3, 32767), default=None,
               help="Sensor height when the file does not record it [default: 128].")
+@presets_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def command(input_path: str, output_path: str, plot_path: str | None, preset: str,
             settings: tuple[str, ...], mode: str, window: int | None, centroid: int | None,
             ball_radius: float | None, hot_learn_ms: int, width: int | None, height: int | None,
-            as_json: bool) -> None:
+            presets_for: str, as_json: bool) -> None:
     """Track the object of an event recording (AEDAT 4 / 3.1 / 2.0, .npy, .npz, CSV)."""
     import os
 
     from appliances.cn_camera.offline import plot_track, track_recording, write_track_csv
     from appliances.cn_camera.recordings import RecordingError
 
-    params = build_params(preset, settings)
+    table_name, table = preset_table(presets_for, input_path)
+    params = build_params(preset, settings, table)
     node = TrackerParams()
     changes = {"mode": 1 if mode == "fresh" else 0}
     if mode == "paper":
@@ -100,7 +102,8 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
         if bar is not None:
             bar.__exit__(None, None, None)
     if as_json:
-        click.echo(json.dumps({"preset": preset, **report.as_dict()}, indent=2))
+        click.echo(json.dumps({"preset": preset, "presets_for": table_name,
+                               **report.as_dict()}, indent=2))
         return
     a = report.agreement_px
 
@@ -110,7 +113,7 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
     click.echo(f"input      {report.input}  ({report.width}×{report.height}, sensor size from "
                f"{report.sensor_from}), {report.duration_s:.2f} s")
     click.echo(f"events     {report.events_in:,} in, {report.events_out:,} out of LDSI "
-               f"({preset}): reduction {100 * report.reduction:.1f} %; "
+               f"({preset}, {table_name} set): reduction {100 * report.reduction:.1f} %; "
                f"{report.hot_pixels} hot pixel(s) masked")
     click.echo(f"positions  {report.positions:,} on LDSI's output, {report.positions_raw:,} on "
                f"the raw events; fresh (≤ 50 ms) {100 * report.coverage:.0f} % / "
