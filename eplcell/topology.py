@@ -47,6 +47,8 @@ class CellOptions:
     operator_ack: bool = True
     #: the panel's HMI web server port (HMI, issue 9); it listens on the panel's own address
     hmi_port: int = 8080
+    #: a recording the plant publishes as its event camera (absolute path), or None
+    events_from: str | None = None
 
 
 @dataclass
@@ -118,6 +120,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a.append("--rt")
         if opts.seed is not None:
             a += ["--seed", str(opts.seed)]
+        if opts.events_from:
+            a += ["--events-from", opts.events_from]
     if s.name == "mn_panel":
         a += ["--control", str(run_dir / "mn_panel.sock")]
         if s.modbus_listen:

@@ -40,13 +40,27 @@ RT_PRIORITY = 70
               help="table light state until the I/O node says otherwise")
 @click.option("--rt", is_flag=True,
               help=f"SCHED_FIFO {RT_PRIORITY}: below the POWERLINK nodes, above everything else")
+@click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="publish this recording's events (real time, looping) instead "
+                                 "of the simulated event camera's (appliances/plant/replay.py)")
 def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
-         duration: float | None, frames: bool, light: bool, rt: bool) -> None:
+         duration: float | None, frames: bool, light: bool, rt: bool,
+         events_from: str | None) -> None:
     """Run the plant: ball, valves, light, robot, event and frame cameras, on zenoh."""
     from appliances.plant.core import Plant, PlantConfig, warm_up
     from appliances.plant.process import PlantProcess
     from epl.clock import now_ns
 
+    replay = None
+    if events_from:
+        from appliances.cn_camera.recordings import RecordingError
+        from appliances.plant.replay import load
+
+        try:
+            replay, info = load(events_from)
+        except (RecordingError, ValueError) as exc:
+            raise click.ClickException(f"--events-from: {exc}") from None
+        click.echo(f"plant: events from {json.dumps(info)}", err=True)
     warm_up()
     if rt:  # before zenoh starts its threads: they inherit the policy
         from epl.runtime.realtime import apply_realtime
@@ -54,7 +68,7 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
         click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
     session = bus.open_session(listen=listen, connect=connect)
     plant = Plant(seed=seed, config=PlantConfig(frames=frames, light_on=light), t0_ns=now_ns())
-    proc = PlantProcess(plant, session)
+    proc = PlantProcess(plant, session, replay=replay)
     signal.signal(signal.SIGTERM, lambda *_: proc.stop.set())
     signal.signal(signal.SIGINT, lambda *_: proc.stop.set())
     click.echo(f"plant: seed {seed}, listening on {', '.join(listen) or '-'}, "
@@ -67,6 +81,7 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
         session.close()
     wall = time.monotonic() - wall0
     report = {**st.__dict__, "wall_s": round(wall, 3),
+              **({"replayed": replay.published, "replay_loops": replay.loops} if replay else {}),
               "cpu_share": round((time.process_time() - cpu0) / wall, 4) if wall else None,
               "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     click.echo(json.dumps(report), err=True)

@@ -43,8 +43,12 @@ class ProcessStats:
 
 
 class PlantProcess:
-    def __init__(self, plant: Plant, session: object, *, publish_frames: bool = True) -> None:
+    def __init__(self, plant: Plant, session: object, *, publish_frames: bool = True,
+                 replay=None) -> None:
+        """replay: an appliances.plant.replay.EventReplay whose events are published instead
+        of the simulated event camera's (eplcell up --events-from)."""
         self.plant = plant
+        self.replay = replay
         self.session = session
         self.stats = ProcessStats()
         self.publish_frames = publish_frames and plant.frame_cam is not None
@@ -127,6 +131,11 @@ class PlantProcess:
             if valves is not None:
                 plant.set_outputs(valves(plant.t_us * 1e-6), plant.light.output)
             tick = plant.step()
+            if self.replay is not None:
+                t0 = plant.t0_ns
+                tick.events = self.replay.between((tick.t0_ns - t0) // 1000,
+                                                  (tick.t1_ns - t0) // 1000, t0 // 1000)
+                tick.labels = self.replay.labels(len(tick.events))
             # a sensor reports what happened only after it happened: the tick is computed
             # ahead and published when its end is reached (publishing at once sent events up
             # to a tick before their own time stamps, which shortened every latency measured)

@@ -76,10 +76,13 @@ def _default_run_dir() -> str:
 @click.option("--seed", type=int, default=None)
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
+@click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
+                                 "3.1 / 2.0, .npz ...), replayed by the plant in real time")
 def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
-            report_path: str | None) -> None:
+            report_path: str | None, events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     why_not = can_use_netns()
@@ -99,8 +102,15 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         # six processes on two cores: without SCHED_FIFO the MN skipped 31 % of its 1 ms
         # cycles and dropped each CN ~1/s; with it, 0 drops (docs/BENCHMARKS.md, whole cell)
         rt = transport == "raw"
+    if events_from:
+        if "plant" not in names:
+            raise click.UsageError("--events-from: the plant replays the recording; it is not "
+                                   "in --appliances")
+        events_from = str(Path(events_from).resolve())
+        click.echo("eplcell: events from the recording (the tracking error is scored against "
+                   "the simulated ball, not the recorded object)", err=True)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
-                       speed=speed)
+                       speed=speed, events_from=events_from)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
