@@ -227,22 +227,25 @@ def _lowest_bit(typingctx, x):
 
 
 @numba.njit(inline="always", **_FAST)
-def _unit(st, u, at, tab, capf, inv):
+def _unit(st, u, at, tab, cap, mag):
     """The unit rule (module docstring) on unit word st[u]; returns 1 when it fires, else 0.
 
-    Branch-free by construction (a mispredicted branch per unit cost more than the rule): DT is
-    floored at 0 by a sign mask (a late event decays nothing and LT stays, as LT + max(DT, 0)),
-    clamped to 10 MTR with a float min (no integer select for the compiler to make a branch
-    of), and divided as trunc(DT · (1/MTR) + 1e−9) in float64. That is exact here: an exact
-    quotient k may come out as k − 1e−14 (the 1e−9 lifts it back) and a non-integer quotient
-    is at least 1/MTR ≥ 1.6e−8 below the next integer (MTR ≤ 6e7), so the 1e−9 never carries
-    it over. The rest of the rule is one lookup in the unit table `tab` (_unit_table).
-    tests/cn_camera checks the MTR boundaries up to the MTR limit.
+    Branch-free by construction (a mispredicted branch per unit cost more than the rule), and
+    integer only (the float division it replaced, int -> double -> int on every unit, cost more
+    than the multiply): DT is floored at 0 by a sign mask (a late event decays nothing and LT
+    stays, as LT + max(DT, 0)), clamped to 10 MTR by a sign mask too, and divided by MTR as
+    (DT · mag) >> 59 with mag = ceil(2^59 / MTR). That is exact here: DT · mag / 2^59 exceeds
+    DT / MTR by less than DT / 2^59 ≤ 10 · MTR / 2^59 < 1.1e-9, and a non-integer quotient is at
+    least 1 / MTR ≥ 1.6e-8 below the next integer (MTR ≤ 6e7), so the floor never moves; and
+    DT · mag ≤ 10 · 2^59 + 10 · MTR < 2^63. The rest of the rule is one lookup in the unit table
+    `tab` (_unit_table). tests/cn_camera checks the MTR boundaries up to the MTR limit.
     """
     w = st[u]
     lt = w >> 4
-    d = max(at - lt, 0)
-    whole = np.int64(min(np.float64(d), capf) * inv + 1e-9)
+    d = at - lt
+    d = d & ~(d >> 63)  # max(DT, 0)
+    c = cap - d
+    whole = ((d + (c & (c >> 63))) * mag) >> 59  # min(DT, 10 MTR) // MTR
     kf = st[np.uint64(tab + ((w & 15) << 4) + whole)]
     st[u] = ((lt + d) << 4) | (kf & 15)
     return kf >> 4
@@ -407,8 +410,8 @@ def _batch(ev, first, st, out, src, src_mask, j, DL):
     """
     n = ev.shape[0]
     mtr = st[5]
-    capf = np.float64(_MAX_MTRS * mtr)
-    inv = 1.0 / mtr
+    capf = np.int64(_MAX_MTRS * mtr)  # the clamp and the reciprocal of _unit (integers)
+    inv = np.int64(-(-(1 << 59) // mtr))
     chunk = st[_H_CHUNK]
     fan = (2 * DL + 1) ** 2
     room = out.shape[0]
