@@ -49,6 +49,8 @@ class CellOptions:
     hmi_port: int = 8080
     #: a recording the plant publishes as its event camera (absolute path), or None
     events_from: str | None = None
+    #: the camera's tracker at power-up: "fresh" | "paper" | None (its dictionary's default)
+    tracker: str | None = None
 
 
 @dataclass
@@ -113,6 +115,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a.append("--rt")
         for ep in s.zenoh_connect:
             a += ["--zenoh-connect", ep]
+        if s.name == "cn_camera" and opts.tracker:
+            a += ["--tracker-mode", opts.tracker]
     if s.name == "plant":
         for ep in s.zenoh_listen:
             a += ["--listen", ep]

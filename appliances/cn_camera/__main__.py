@@ -41,8 +41,10 @@ def app_status_path(status_file: str | None) -> str | None:
               help="zenoh endpoint to connect to, the plant's (repeatable)")
 @click.option("--zenoh-listen", multiple=True, default=[], callback=_endpoints,
               help="zenoh endpoint to listen on (repeatable; default: zenoh's own)")
+@click.option("--tracker-mode", type=click.Choice(["fresh", "paper"]), default=None,
+              help="Tracker_Mode_U8 (0x2027) at power-up [default: the dictionary's, fresh]")
 def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, node_id,
-         members, loss_threshold, zenoh_connect, zenoh_listen) -> None:
+         members, loss_threshold, zenoh_connect, zenoh_listen, tracker_mode) -> None:
     """Run the event camera CN: zenoh events -> LDSI -> tracker -> PRes."""
     from appliances.cn_camera import process_data
     from appliances.cn_camera.node import CameraApp, CameraNodeHooks, warm_up
@@ -63,6 +65,10 @@ def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_le
     process_data.register()
     od = process_data.object_dictionary()
     od.set(0x1006, 0, cycle_us)
+    if tracker_mode is not None:
+        from appliances.cn_camera.params import TRACKER_INDEX
+
+        od.set(TRACKER_INDEX["mode"], 0, 1 if tracker_mode == "fresh" else 0)
     if loss_threshold is not None:
         od.set(0x1C0B, 3, loss_threshold)
     app = CameraApp(od)

@@ -15,7 +15,6 @@ from pathlib import Path
 import click
 
 SPEEDS = ("low", "medium", "high")
-SOURCES = ("event", "frame")
 
 
 def _num(v: object, fmt: str = "{:.1f}") -> str:
@@ -47,7 +46,7 @@ def row(report: dict) -> dict:
 
 
 def table(results: dict[str, dict[str, dict]]) -> str:
-    head = (f"{'speed':7s} {'source':6s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
+    head = (f"{'speed':7s} {'source':11s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
             f"{'still p50':>9s} {'lat p50':>8s} {'lat p99':>8s} {'lat max':>8s} "
             f"{'sensor kB/s':>11s} {'to panel kB/s':>13s} {'algo CPU-µs/s':>13s} "
             f"{'µs/position':>11s} {'CPU %':>6s}")
@@ -55,7 +54,7 @@ def table(results: dict[str, dict[str, dict]]) -> str:
     for speed, by_src in results.items():
         for src, r in by_src.items():
             lines.append(
-                f"{speed:7s} {src:6s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
+                f"{speed:7s} {src:11s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
                 f"{_num(r.get('moving_p95_mm')):>6s} {_num(r.get('still_p50_mm')):>9s} "
                 f"{_num(r['lat_p50_ms'], '{:.2f}'):>8s} {_num(r['lat_p99_ms'], '{:.2f}'):>8s} "
                 f"{_num(r['lat_max_ms'], '{:.2f}'):>8s} "
@@ -88,20 +87,23 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
     speeds = list(results)
-    for i, (key, label) in enumerate((("rms_mm", "tracking error RMS (mm)"),
-                                      ("lat_p50_ms", "latency p50 (ms), bars: p99"))):
+    labels = list(dict.fromkeys(k for by in results.values() for k in by))
+    width = 0.8 / max(len(labels), 1)
+    for i, (key, label) in enumerate((("moving_p50_mm", "tracking error, ball moving, p50 (mm)"),
+                                      ("lat_p50_ms", "latency p50 (ms), bars: p99"),
+                                      ("algo_cpu_us_per_s", "algorithm CPU (µs per s)"))):
         ax = axes[i]
-        for j, src in enumerate(SOURCES):
+        for j, src in enumerate(labels):
             vals = [results[s].get(src, {}).get(key) or 0 for s in speeds]
-            xs = [k + (j - 0.5) * 0.38 for k in range(len(speeds))]
+            xs = [k + (j - (len(labels) - 1) / 2) * width for k in range(len(speeds))]
             if key == "lat_p50_ms":
                 p99 = [results[s].get(src, {}).get("lat_p99_ms") or 0 for s in speeds]
-                ax.bar(xs, vals, 0.36, label=src,
+                ax.bar(xs, vals, width * 0.95, label=src,
                        yerr=[[0] * len(vals), [max(0, b - a) for a, b in zip(vals, p99)]])
             else:
-                ax.bar(xs, vals, 0.36, label=src)
+                ax.bar(xs, vals, width * 0.95, label=src)
         ax.set_xticks(range(len(speeds)), speeds)
         ax.set_title(label)
         ax.legend()
@@ -121,35 +123,46 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
               help="passed to each eplcell up (default: its own)")
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False), default=None,
               help="folder for the runs, compare.json and compare.png")
+@click.option("--trackers", default="fresh", show_default=True,
+              help="the camera's tracker(s) for the event runs, comma list of fresh, paper "
+                   "(each is a row: event = fresh, event-paper = the paper's windows)")
 def command(speeds: str, path_: int, seed: int, duration: float, cycle_us: int | None,
-            out_dir: str | None) -> None:
+            out_dir: str | None, trackers: str) -> None:
     """Run the cell with the event and the frame source at each speed; print them side by side."""
     chosen = tuple(s.strip() for s in speeds.split(",") if s.strip())
     bad = [s for s in chosen if s not in SPEEDS]
     if bad or not chosen:
         raise click.BadParameter(f"unknown speed {', '.join(bad) or speeds!r}; known: "
                                  + ", ".join(SPEEDS), param_hint="--speeds")
+    modes = tuple(t.strip() for t in trackers.split(",") if t.strip())
+    if not modes or any(m not in ("fresh", "paper") for m in modes):
+        raise click.BadParameter(f"{trackers!r}: a comma list of fresh, paper",
+                                 param_hint="--trackers")
+    runs = [("event" if m == "fresh" else f"event-{m}", "event", m) for m in modes]
+    runs.append(("frame", "frame", None))
     out = Path(out_dir or Path("/tmp/eplcell", time.strftime("compare-%Y%m%d-%H%M%S")))
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict]] = {}
     for speed in chosen:
-        for src in SOURCES:
-            run = out / f"{speed}-{src}"
+        for label, src, mode in runs:
+            run = out / f"{speed}-{label}"
             report = run / "report.json"
             cmd = [sys.executable, "-m", "eplcell", "up", "--quiet", "--duration",
                    str(duration), "--source", src, "--speed", speed, "--path", str(path_),
                    "--seed", str(seed), "--run-dir", str(run), "--report", str(report)]
+            if mode:
+                cmd += ["--tracker", mode]
             if cycle_us:
                 cmd += ["--cycle-us", str(cycle_us)]
             click.echo("eplcell compare: " + " ".join(["eplcell", *cmd[3:]]), err=True)
             proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, timeout=duration + 180)
-            (out / f"{speed}-{src}.log").write_text(proc.stdout)
+            (out / f"{speed}-{label}.log").write_text(proc.stdout)
             if proc.returncode != 0 or not report.exists():
                 tail = "\n".join(proc.stdout.splitlines()[-8:])
-                raise click.ClickException(f"the {speed}/{src} run failed "
+                raise click.ClickException(f"the {speed}/{label} run failed "
                                            f"(exit {proc.returncode}):\n{tail}")
-            results.setdefault(speed, {})[src] = row(json.loads(report.read_text()))
+            results.setdefault(speed, {})[label] = row(json.loads(report.read_text()))
     (out / "compare.json").write_text(json.dumps(
         {"path": path_, "seed": seed, "duration_s": duration, "results": results}, indent=2))
     picture(out / "compare.png", results)

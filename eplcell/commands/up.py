@@ -76,13 +76,15 @@ def _default_run_dir() -> str:
 @click.option("--seed", type=int, default=None)
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
+@click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
+              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: fresh]")
 @click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
               default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
                                  "3.1 / 2.0, .npz ...), replayed by the plant in real time")
 def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
-            report_path: str | None, events_from: str | None) -> None:
+            report_path: str | None, tracker: str | None, events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     why_not = can_use_netns()
@@ -110,7 +112,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         click.echo("eplcell: events from the recording (the tracking error is scored against "
                    "the simulated ball, not the recorded object)", err=True)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
-                       speed=speed, events_from=events_from)
+                       speed=speed, events_from=events_from, tracker=tracker)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
