@@ -61,3 +61,16 @@ def test_eplcell_node_builds_the_same_command_line(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "eplcell", "node", "toaster"], capture_output=True,
                        text=True, timeout=30)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_tracker_and_events_from_reach_the_camera_and_the_plant(tmp_path: Path) -> None:
+    opts = CellOptions(tracker="paper", events_from="/rec/ball.aedat")
+    s = settings(START_ORDER, "udp", None, opts)
+    cam = argv(s["cn_camera"], opts, tmp_path)
+    plant = argv(s["plant"], opts, tmp_path)
+    assert cam[cam.index("--tracker-mode") + 1] == "paper"
+    assert plant[plant.index("--events-from") + 1] == "/rec/ball.aedat"
+    assert "--tracker-mode" not in argv(s["cn_drive"], opts, tmp_path)
+    plain = CellOptions()
+    assert "--events-from" not in argv(s["plant"], plain, tmp_path)
+    assert "--tracker-mode" not in argv(s["cn_camera"], plain, tmp_path)
