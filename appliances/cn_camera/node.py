@@ -321,7 +321,8 @@ class CameraApp:
     def snapshot(self) -> dict:
         c = self.counters
         return {"batches": c.batches, "events_in": c.events_in, "events_out": c.events_out,
-                "positions": c.positions, "positions_delivered": c.delivered, "overflow": c.overflow, "resets": c.resets,
+                "positions": c.positions, "positions_delivered": c.delivered,
+                "overflow": c.overflow, "resets": c.resets,
                 "param_writes": c.param_writes, "held_back": c.held_back,
                 "pending": self.pending, "valid": int(self.values[K_VALID]),
                 "ball_px": [self.values[K_X] / BALL_SCALE, self.values[K_Y] / BALL_SCALE],

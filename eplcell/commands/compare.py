@@ -67,9 +67,10 @@ def table(results: dict[str, dict[str, dict]]) -> str:
         if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
             algo = ""
             if ev.get("algo_cpu_us_per_s") and fr.get("algo_cpu_us_per_s"):
+                per_pos = (fr.get("algo_us_per_position") or 0) / (
+                    ev.get("algo_us_per_position") or 1)
                 algo = (f"; algorithm CPU x{fr['algo_cpu_us_per_s'] / ev['algo_cpu_us_per_s']:.1f}"
-                        f" per second, x{(fr.get('algo_us_per_position') or 0) / (ev.get('algo_us_per_position') or 1):.0f}"
-                        " per position")
+                        f" per second, x{per_pos:.0f} per position")
             lines.append(f"{'':7s} frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
                          f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
                          f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}{algo}")
