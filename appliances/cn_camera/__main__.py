@@ -42,7 +42,7 @@ def app_status_path(status_file: str | None) -> str | None:
 @click.option("--zenoh-listen", multiple=True, default=[], callback=_endpoints,
               help="zenoh endpoint to listen on (repeatable; default: zenoh's own)")
 @click.option("--tracker-mode", type=click.Choice(["fresh", "paper"]), default=None,
-              help="Tracker_Mode_U8 (0x2027) at power-up [default: the dictionary's, fresh]")
+              help="Tracker_Mode_U8 (0x2027) at power-up [default: the dictionary's, paper]")
 def main(kind, iface, udp_base, cycle_us, duration, status_file, rt, cpu, log_level, node_id,
          members, loss_threshold, zenoh_connect, zenoh_listen, tracker_mode) -> None:
     """Run the event camera CN: zenoh events -> LDSI -> tracker -> PRes."""

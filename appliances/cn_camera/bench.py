@@ -207,7 +207,8 @@ def real_recording(path: str, hot_learn_ms: int, window: int, centroid: int,
     ev, reader = read_events(path)
     w, h = reader.width or 128, reader.height or 128
     store = to_dv_store(ev)
-    tp = TrackerParams().replace(window=window, centroid=centroid, ball_radius16=ball_radius16)
+    tp = TrackerParams().replace(mode=1, window=window, centroid=centroid,
+                                 ball_radius16=ball_radius16)
     rows = {"recording": path, "sensor": [w, h], "events": int(len(ev)),
             "duration_s": float((ev["t"][-1] - ev["t"][0]) / 1e6) if len(ev) else 0.0,
             "baf_kept": {f"{ms} ms": baf(store, w, h, ms * 1000).size() / len(ev)

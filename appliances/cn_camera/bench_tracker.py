@@ -8,10 +8,10 @@ tracker is measured:
 - paper: LDSI (a preset) -> the paper's tracker (every window, the winner's address);
 - + mask: the hot-pixel mask in front of LDSI;
 - + gate: and the neighbour gate (no position from a window of noise);
-- + centroid: and the centroid (the node's former default);
+- + centroid: and the centroid (the node's default, Tracker_Mode_U8 = 0);
 - fresh: the fresh mode (sliding window bounded in count and time, recency weights), centroid;
-- node: fresh with the circle fit and its still-ball seed, i.e. the node's defaults (OD
-  0x2020-0x2029).
+- fresh + fit: and the circle fit with its still-ball seed (Tracker_Mode_U8 = 1, the other OD
+  entries at their defaults).
 
 Per variant: LDSI output events; positions; positions per second while the ball is still (speed
 below 5 mm/s: the event camera sees nothing then, so a new position is noise); the error of the
@@ -46,8 +46,9 @@ def _batches(ev: np.ndarray) -> list[np.ndarray]:
 
 
 MOVING_MM_S = 50.0
-#: the centroid radius of the node before the fresh mode (paper windows + centroid)
-FORMER_CENTROID_PX = 12
+#: the centroid radius of the paper-window variant (the node's default) and of the fresh ones
+#: (the ball's diameter + 3 px, which the circle fit takes anyway)
+FORMER_CENTROID_PX, FRESH_CENTROID_PX = 12, 16
 #: the still-ball error is scored after the hot-pixel mask's learning (and the path's start)
 STILL_FROM_S = 3.0
 
@@ -60,8 +61,9 @@ def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, g
                 centroid: bool, fresh: bool = False, fit: bool = False) -> dict:
     node = TrackerParams()
     if fresh:
-        params = node.replace(ball_radius16=node.ball_radius16 if fit else 0,
-                              min_neighbours=node.min_neighbours if gate else 0)
+        params = node.replace(mode=1, ball_radius16=node.ball_radius16 if fit else 0,
+                              min_neighbours=node.min_neighbours if gate else 0,
+                              centroid=FRESH_CENTROID_PX)
     else:
         params = node.replace(mode=0, min_neighbours=node.min_neighbours if gate else 0,
                               centroid=FORMER_CENTROID_PX if centroid else 0)
@@ -119,7 +121,7 @@ VARIANTS = (("paper", False, False, False, False, False),
             ("+ gate", True, True, False, False, False),
             ("+ centroid", True, True, True, False, False),
             ("fresh", True, True, True, True, False),
-            ("node", True, True, True, True, True))
+            ("fresh + fit", True, True, True, True, True))
 
 
 @click.command()
@@ -161,5 +163,5 @@ def command(recording: str, preset: str, as_json: bool) -> None:
                    f"{f(m['p50']) + ' / ' + f(m['p95']):>11s} "
                    f"{f(h['p50']) + ' / ' + f(h['p95']):>16s} "
                    f"{f(a['p50'], '{:.2f}') + ' / ' + f(a['p99'], '{:.2f}'):>20s}")
-    if rows["node"]["hot_pixels"] is not None:
-        click.echo(f"  hot pixels masked: {rows['node']['hot_pixels']}")
+    if rows["fresh + fit"]["hot_pixels"] is not None:
+        click.echo(f"  hot pixels masked: {rows['fresh + fit']['hot_pixels']}")

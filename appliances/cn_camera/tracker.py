@@ -21,15 +21,16 @@ Two additions of ours, each with a value that turns it off and gives the paper's
   (a moving disc fires at its leading and trailing edges), one radius (~6 px, ~19 mm on the
   table) off its centre; the mean over both edges is within ~2 px of it (docs/bench_ldsi.md).
 
-The fresh mode (`mode` = 1, the node's default; 0 is the paper's windows above): the position is
-a function of fresh events, because a window that waits for 20 events waits tens of ms for a
+The fresh mode (`mode` = 1; 0, the default until `eplcell compare` shows the fresh mode better
+in the cell, is the paper's windows above): the position is a function of fresh events, because a window that waits for 20 events waits tens of ms for a
 slow ball (the latency tail the paper's tracker has):
 
 - a sliding window: the newest `window` filtered events, and of those only the ones at most
   `max_age_us` older than the newest (bounded in count and in time); it is evaluated after each
   batch (and every EVAL_US of event time within a long batch), not once per `window` events;
 - winner and gate as above, over the window; the cluster is the window's events within
-  `centroid` px of the winner, each weighted by its age, exp(−age / `recency_us`) (0: equal);
+  `centroid` px of the winner (with a circle fit at least the ball's diameter + 3 px, so both
+  rims are in), each weighted by its age, exp(−age / `recency_us`) (0: equal);
 - sub-pixel: a circle of the ball's radius (`ball_radius16`, 1/16 px; 0: the weighted centroid)
   fitted to the cluster, the edge events of the ball: a moving disc fires on its rim, and one
   arc of it (the other side of the ball slower than the filter lets through, or at the sensor's
@@ -46,6 +47,7 @@ slow ball (the latency tail the paper's tracker has):
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Mapping, Optional
 
@@ -67,9 +69,10 @@ class TrackerParams:
     window: int = param(20, 2, 255, "filtered events per position estimate")
     radius: int = param(3, 0, 15, "neighbourhood counted around each event (Chebyshev)", "px")
     min_neighbours: int = param(3, 0, 254, "fewest neighbours of a winner that gives a position")
-    centroid: int = param(16, 0, 63, "position = mean of the events this near the winner "
-                                     "(0: the winner's address)", "px")
-    mode: int = param(1, 0, 1, "0: the paper's consecutive windows; 1: fresh events (sliding, "
+    centroid: int = param(12, 0, 63, "position = mean of the events this near the winner "
+                                     "(0: the winner's address; fresh mode with a circle: at "
+                                     "least the ball's diameter + 3)", "px")
+    mode: int = param(0, 0, 1, "0: the paper's consecutive windows; 1: fresh events (sliding, "
                                "bounded in time, circle fit)")
     max_age_us: int = param(50_000, 1_000, 10_000_000, "fresh mode: oldest event in the window, "
                                                        "relative to the newest", "us")
@@ -296,8 +299,8 @@ class Tracker:
     def __init__(self, window: int = 20, radius: int = 3, min_neighbours: int = 0,
                  centroid: int = 0, *, params: TrackerParams | None = None) -> None:
         """By its arguments, the paper's tracker (its windows, no gate, the winner's address);
-        the camera node builds it from its dictionary (``params``), whose defaults are the
-        fresh mode with gate and circle fit."""
+        the camera node builds it from its dictionary (``params``), whose defaults add the gate
+        and the centroid (and Tracker_Mode_U8 = 1 the fresh mode)."""
         self._params = params or TrackerParams(window=window, radius=radius,
                                                min_neighbours=min_neighbours, centroid=centroid,
                                                mode=0)
@@ -358,9 +361,11 @@ class Tracker:
             t = ev["t"]
             span = int(t[-1]) - int(t[0])
             out = np.empty(span // EVAL_US + 2, dtype=POSITION_DTYPE)
+            r_px = p.ball_radius16 / 16.0
+            cluster = max(p.centroid, math.ceil(2 * r_px) + 3) if r_px > 0 else p.centroid
             n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
-                             p.min_neighbours, p.centroid, p.max_age_us, float(p.recency_us),
-                             p.ball_radius16 / 16.0, out)
+                             p.min_neighbours, cluster, p.max_age_us, float(p.recency_us),
+                             r_px, out)
             return out[:n]
         out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,

@@ -29,12 +29,14 @@ from eplcell.commands.ldsi import PROGRESS_BYTES, build_params, preset_table, pr
 @click.option("--set", "settings", multiple=True, metavar="NAME=VALUE",
               help="Override an LDSI parameter, as in eplcell ldsi. Repeatable.")
 @click.option("--mode", type=click.Choice(["fresh", "paper"]), default="fresh", show_default=True,
-              help="fresh: the node's tracker; paper: consecutive windows of --window events.")
+              help="fresh: the fresh mode (Tracker_Mode_U8 = 1); paper: consecutive windows of "
+                   "--window events.")
 @click.option("--window", type=click.IntRange(TRACKER_LIMITS["window"].min,
                                                TRACKER_LIMITS["window"].max), default=None,
               help="Events per window [default: the node's, 20].")
 @click.option("--centroid", type=click.IntRange(0, TRACKER_LIMITS["centroid"].max), default=None,
-              help="px round the winner that count for the position [default: the node's].")
+              help="px round the winner that count for the position [default: 16 fresh, 0 "
+                   "paper].")
 @click.option("--ball-radius", type=click.FloatRange(0, 255 / 16), default=None,
               help="px; the circle fitted (0: weighted mean) [default: the node's 6.25 px on a "
                    "128×128 sensor, else 0].")
@@ -62,6 +64,8 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
     changes = {"mode": 1 if mode == "fresh" else 0}
     if mode == "paper":
         changes.update(min_neighbours=0, centroid=0)
+    else:
+        changes.update(centroid=16)
     if window is not None:
         changes["window"] = window
     if centroid is not None:

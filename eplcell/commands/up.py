@@ -77,7 +77,7 @@ def _default_run_dir() -> str:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
 @click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
-              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: fresh]")
+              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: paper]")
 @click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
               default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
                                  "3.1 / 2.0, .npz ...), replayed by the plant in real time")

@@ -102,7 +102,7 @@ def test_the_centroid_puts_the_position_between_the_two_edges_of_the_ball():
 # -- fresh mode ----------------------------------------------------------------------------------
 
 def fresh(**changes) -> Tracker:
-    return Tracker(params=TrackerParams().replace(**changes))
+    return Tracker(params=TrackerParams().replace(mode=1, **changes))
 
 
 def _spaced(pts, t0, dt):
@@ -117,9 +117,9 @@ def rim(cx: float, cy: float, r: float, angles, t0: int, dt: int = 50) -> np.nda
     return _spaced(pts, t0, dt)
 
 
-def test_the_node_defaults_are_the_fresh_mode():
+def test_the_defaults_keep_the_papers_windows_until_compare_shows_otherwise():
     p = TrackerParams()
-    assert p.mode == 1 and p.ball_radius16 == 100 and p.min_neighbours == 3
+    assert p.mode == 0 and p.ball_radius16 == 100 and p.min_neighbours == 3
     assert Tracker().params.mode == 0  # by its arguments: the paper's tracker
 
 
