@@ -1,0 +1,44 @@
+"""`eplcell bench tracker` and `eplcell bench ldsi --recording` on small real files (smoke: the
+variants and presets are there, the figures are numbers, bad input is one line)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from click.testing import CliRunner
+
+from appliances.cn_camera.recordings import write_events
+from appliances.cn_camera.synthetic import BallScene, generate
+from eplcell.cli import cli
+
+
+def test_bench_tracker_on_an_offline_recording(tmp_path):
+    rec = tmp_path / "rec.npz"
+    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "4", "--path", "loop",
+                                 "--speed", "high", "-o", str(rec)], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["bench", "tracker", str(rec), "--json"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.output)["variants"]
+    assert list(rows) == ["paper", "+ mask", "+ gate", "+ centroid", "fresh", "fresh + fit"]
+    fit, paper = rows["fresh + fit"], rows["paper"]
+    assert fit["positions"] > paper["positions"]  # one per batch, not one per 20 events
+    assert fit["error_mm_moving"]["p50"] < paper["error_mm_moving"]["p50"]
+    assert fit["stamp_age_ms_moving"]["p99"] <= 1.0  # within the batch that gave it
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, nothing=np.zeros(3))
+    r = CliRunner().invoke(cli, ["bench", "tracker", str(bad)])
+    assert r.exit_code == 2 and "not an eplcell record file" in r.output
+
+
+def test_bench_ldsi_on_a_recording(tmp_path):
+    rec = tmp_path / "rec.aedat"
+    write_events(rec, generate(BallScene(duration_s=1.0, noise_hz=1.0, seed=5)).events, 128, 128)
+    r = CliRunner().invoke(cli, ["bench", "ldsi", "--recording", str(rec), "--hot-learn-ms", "0",
+                                 "--json"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    (row,) = json.loads(r.output)["recordings"]
+    assert set(row["baf_kept"]) == {"2 ms", "10 ms"}
+    assert list(row["presets"]) == ["plant low", "plant medium", "plant high"]
+    low = row["presets"]["plant low"]
+    assert 0 < low["kept"] < 1.5 and low["positions"] > 0 and low["agreement_px"]["p50"] < 3
