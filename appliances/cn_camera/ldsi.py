@@ -255,40 +255,48 @@ def _unit(st, u, at, tab, cap, mag):
 def _dlayer_pass(ev, st, start, stop, capf, inv):
     """The Dlayer over ev[start:stop]; the input indices of the events that fired go to the
     fired scratch, compacted without a branch (always store, advance by the fire flag).
-    Returns how many fired."""
+    Returns how many fired.
+
+    The loop keeps few values live (the rare bad events count straight into the state's
+    counters, the ON channel's offset is one mask): with more, the fired count was spilled to
+    the stack and every event waited on its store and reload."""
     iw = st[_H_W] - 2
     ih = st[_H_H] - 2
-    plane = iw * ih
-    split = st[_H_SPLIT]
-    fired0 = st[_H_FIRED]
-    connected = st[0] != 0  # ERCO = 0: no connection, the Dlayer gets no input at all
-    m = 0
-    n_outside = 0
-    n_border = 0
-    n_badt = 0
+    on_base = (iw * ih) & st[_H_SPLIT]  # the ON channel's offset (0 without split polarity)
+    scratch = np.uint64(st[_H_FIRED])
+    if st[0] == 0:  # ERCO = 0: no connection, the Dlayer gets no input at all
+        for i in range(start, stop):
+            _count_if_bad(ev[np.uint64(i)], st, iw, ih)
+        return 0
+    m = np.uint64(0)
+    uiw, uih = np.uint64(iw), np.uint64(ih)
     for i in range(start, stop):
         e = ev[np.uint64(i)]
         ux = np.int64(e.x) - 1
         uy = np.int64(e.y) - 1
         at = e.t
         # one unsigned compare per test and one branch for all three (rare, so predicted)
-        if ((np.uint64(ux) >= np.uint64(iw)) | (np.uint64(uy) >= np.uint64(ih))
+        if ((np.uint64(ux) >= uiw) | (np.uint64(uy) >= uih)
                 | (np.uint64(at + T_LIMIT) >= np.uint64(2 * T_LIMIT))):
-            if ux < -1 or uy < -1 or ux > iw or uy > ih:
-                n_outside += 1
-            elif np.uint64(at + T_LIMIT) >= np.uint64(2 * T_LIMIT):
-                n_badt += 1
-            else:
-                n_border += 1
+            _count_if_bad(e, st, iw, ih)
             continue
-        if connected:
-            base = plane & -(split & np.int64(e.p > 0))  # ON events use the second channel
-            st[np.uint64(fired0 + m)] = i
-            m += _unit(st, np.uint64(_D0 + base + uy * iw + ux), at, _T_D, capf, inv)
-    st[_C_OUTSIDE] += n_outside
-    st[_C_BORDER] += n_border
-    st[_C_BADT] += n_badt
-    return m
+        st[scratch + m] = i
+        m += np.uint64(_unit(st, np.uint64(_D0 + (on_base & -np.int64(e.p > 0)) + uy * iw + ux),
+                             at, _T_D, capf, inv))
+    return np.int64(m)
+
+
+@numba.njit(inline="never", **_FAST)
+def _count_if_bad(e, st, iw, ih):
+    """Count an event with no Dlayer unit: outside the sensor, a bad time or on the border."""
+    ux = np.int64(e.x) - 1
+    uy = np.int64(e.y) - 1
+    if ux < -1 or uy < -1 or ux > iw or uy > ih:
+        st[_C_OUTSIDE] += 1
+    elif np.uint64(e.t + T_LIMIT) >= np.uint64(2 * T_LIMIT):
+        st[_C_BADT] += 1
+    elif ux < 0 or uy < 0 or ux >= iw or uy >= ih:
+        st[_C_BORDER] += 1
 
 
 @numba.njit(inline="always", **_FAST)
