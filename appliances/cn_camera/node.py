@@ -114,7 +114,7 @@ class CameraApp:
         self.values = od.values  # the process image: the TPDO plan reads it directly
         self.clock_ns = clock_ns
         self.ldsi = Ldsi(P.ldsi_params(od), width, height)
-        self.tracker = Tracker(params=P.tracker_params(od))
+        self.tracker = Tracker(params=P.tracker_params(od), width=width, height=height)
         self.hot = HotPixelMask(width, height, int(self.values[(P.HOT_LEARN_INDEX, 0)]),
                                 int(self.values[(P.HOT_MIN_HZ_INDEX, 0)]))
         self.counters = AppCounters()

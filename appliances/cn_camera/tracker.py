@@ -35,6 +35,9 @@ slow ball (the latency tail the paper's tracker has):
   fitted to the cluster, the edge events of the ball: a moving disc fires on its rim, and one
   arc of it (the other side of the ball slower than the filter lets through, or at the sensor's
   border) puts a centroid up to a radius off, where the fitted centre is not;
+- border: one flat arc fits a circle on either side of it alike; when the rim opposite the
+  arc would lie on the sensor's outer ring (no LDSI unit there) or beyond, that side explains
+  why it never fires and wins (the table's walls lie at the sensor's edge, where the ball stops);
 - still ball: the fit runs from two seeds, the cluster's mean and the previous estimate (when
   recent, PRIOR_AGES × `max_age_us`, and near), and the one with the smaller residual wins: the
   last events before the ball stops are often one arc, a few events, whose mean lies on the
@@ -156,6 +159,8 @@ PRIOR_AGES = 4
 #: fixed-point iterations of the circle fit (from a seed near one arc it needs 5-8)
 FIT_ITERATIONS = 8
 _NO_PRIOR = -(1 << 62)
+#: px of slack in telling a rim on the sensor's outer ring (_rim_unseen)
+RIM_MARGIN = 1.5
 
 
 @numba.njit(cache=True)
@@ -188,8 +193,19 @@ _F_CX, _F_CY = range(2)
 
 
 @numba.njit(cache=True)
+def _rim_unseen(bx, by, cx, cy, width, height):
+    """Whether the rim opposite the events (centre (bx, by), events' mean (cx, cy)) lies on the
+    sensor's outer ring or beyond it, where no event can come from (RIM_MARGIN px of slack for
+    a mean that sits inside the arc and a centre a pixel off)."""
+    ox = 2 * bx - cx
+    oy = 2 * by - cy
+    lo = 1.0 + RIM_MARGIN
+    return ox < lo or oy < lo or ox > width - 1.0 - lo or oy > height - 1.0 - lo
+
+
+@numba.njit(cache=True)
 def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, recency,
-                    r_px, st, fs, out, n_out):
+                    r_px, width, height, st, fs, out, n_out):
     """One estimate from the ring (oldest at head − count, newest at head − 1); returns n_out.
     st[0]: stamp of the last estimate (or _NO_PRIOR); fs: see _F_*."""
     size = rt.shape[0]
@@ -250,6 +266,12 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
             px, py, res = _fit_circle(rx, ry, cl, wt, nc, sw, fs[_F_CX], fs[_F_CY], r_px)
             if res < best_r:
                 bx, by, best_r = px, py, res
+        # one flat arc fits a circle on either side alike; if the other side's rim would lie on
+        # the sensor's border ring (no LDSI unit: it cannot fire), that side explains the arc
+        if not _rim_unseen(bx, by, cx, cy, width, height):
+            mx, my, res = _fit_circle(rx, ry, cl, wt, nc, sw, 2 * cx - bx, 2 * cy - by, r_px)
+            if res <= 2.0 * best_r + 0.25 and _rim_unseen(mx, my, cx, cy, width, height):
+                bx, by, best_r = mx, my, res
         if abs(bx - cx) <= cluster and abs(by - cy) <= cluster:  # else: not a disc, keep the mean
             cx, cy = bx, by
     st[0] = stamp
@@ -265,7 +287,8 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
 
 
 @numba.njit(cache=True)
-def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px, out):
+def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px,
+                 width, height, out):
     """Fresh mode over one batch: the ring takes every event; an estimate after the batch's
     last event and whenever EVAL_US of event time passed since the last one.
     st: [ring head, ring count, time of the last evaluation, stamp of the last estimate];
@@ -287,7 +310,7 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
         if i == n - 1 or t - st[2] >= EVAL_US:
             st[2] = t
             n_out = _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster,
-                                    max_age, recency, r_px, prior, fs, out, n_out)
+                                    max_age, recency, r_px, width, height, prior, fs, out, n_out)
     st[0] = head
     st[1] = count
     return n_out
@@ -297,13 +320,15 @@ class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
     def __init__(self, window: int = 20, radius: int = 3, min_neighbours: int = 0,
-                 centroid: int = 0, *, params: TrackerParams | None = None) -> None:
+                 centroid: int = 0, *, params: TrackerParams | None = None, width: int = 128,
+                 height: int = 128) -> None:
         """By its arguments, the paper's tracker (its windows, no gate, the winner's address);
         the camera node builds it from its dictionary (``params``), whose defaults add the gate
         and the centroid (and Tracker_Mode_U8 = 1 the fresh mode)."""
         self._params = params or TrackerParams(window=window, radius=radius,
                                                min_neighbours=min_neighbours, centroid=centroid,
                                                mode=0)
+        self.width, self.height = int(width), int(height)  # the sensor (fresh mode's fit)
         self._alloc()
 
     def _alloc(self) -> None:
@@ -365,7 +390,7 @@ class Tracker:
             cluster = max(p.centroid, math.ceil(2 * r_px) + 3) if r_px > 0 else p.centroid
             n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
                              p.min_neighbours, cluster, p.max_age_us, float(p.recency_us),
-                             r_px, out)
+                             r_px, float(self.width), float(self.height), out)
             return out[:n]
         out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,
