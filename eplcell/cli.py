@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "fault": "eplcell.commands.fault",
     "compare": "eplcell.commands.compare",
     "cdc": "eplcell.commands.cdc",
+    "track": "eplcell.commands.track",
 }
 
 

@@ -80,6 +80,10 @@ class CellOptions:
     def foreign_nodes(self) -> tuple[int, ...]:
         """Node IDs of the foreign CNs: each gets a host on the segment, nothing started."""
         return tuple(int(t.partition("=")[0]) for t in self.foreign_cns.split(",") if t.strip())
+    #: a recording the plant publishes as its event camera (absolute path), or None
+    events_from: str | None = None
+    #: the camera's tracker at power-up: "fresh" | "paper" | None (its dictionary's default)
+    tracker: str | None = None
 
 
 @dataclass
@@ -146,6 +150,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a.append("--rt")
         for ep in s.zenoh_connect:
             a += ["--zenoh-connect", ep]
+        if s.name == "cn_camera" and opts.tracker:
+            a += ["--tracker-mode", opts.tracker]
     if s.name == "plant":
         for ep in s.zenoh_listen:
             a += ["--listen", ep]
@@ -153,6 +159,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a.append("--rt")
         if opts.seed is not None:
             a += ["--seed", str(opts.seed)]
+        if opts.events_from:
+            a += ["--events-from", opts.events_from]
     if s.name == "mn_panel":
         a += ["--control", str(run_dir / "mn_panel.sock")]
         if opts.cdc or opts.foreign_cns:

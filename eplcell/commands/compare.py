@@ -15,7 +15,6 @@ from pathlib import Path
 import click
 
 SPEEDS = ("low", "medium", "high")
-SOURCES = ("event", "frame")
 
 
 def _num(v: object, fmt: str = "{:.1f}") -> str:
@@ -25,36 +24,61 @@ def _num(v: object, fmt: str = "{:.1f}") -> str:
 def row(report: dict) -> dict:
     """The figures of one run that the comparison shows."""
     err, lat = report.get("tracking_error_mm", {}), report.get("latency_ms", {})
+    by = report.get("tracking_error_by_motion_mm", {})
     rates = report.get("data_rate_bytes_per_s", {})
     src = report.get("source")
     net = rates.get("event_path_powerlink" if src == "event" else "frame_path_modbus")
+    algo = (report.get("algorithm_cost") or {}).get(src) or {}
     return {"rms_mm": err.get("rms"), "p95_mm": err.get("p95"), "max_mm": err.get("max"),
+            "moving_p50_mm": by.get("moving", {}).get("p50"),
+            "moving_p95_mm": by.get("moving", {}).get("p95"),
+            "still_p50_mm": by.get("still", {}).get("p50"),
             "lat_p50_ms": lat.get("p50"), "lat_p99_ms": lat.get("p99"),
             "lat_max_ms": lat.get("max"),
             "sensor_bytes_per_s": rates.get("raw_events" if src == "event" else "frames"),
             "path_bytes_per_s": net,
+            "algo_cpu_us_per_s": algo.get("cpu_us_per_s"),
+            "algo_us_per_position": algo.get("cpu_us_per_position"),
+            "algo_process_percent": algo.get("process_percent"),
+            "latency_breakdown_ms": report.get("latency_breakdown_ms") or {},
             "cpu_total": sum((report.get("cpu_percent") or {}).values()) or None,
             "nodes": report.get("nodes")}
 
 
 def table(results: dict[str, dict[str, dict]]) -> str:
-    head = (f"{'speed':7s} {'source':6s} {'RMS mm':>7s} {'p95 mm':>7s} {'lat p50':>8s} "
-            f"{'lat p99':>8s} {'lat max':>8s} {'sensor kB/s':>12s} {'to panel kB/s':>14s} "
-            f"{'CPU %':>6s}")
+    head = (f"{'speed':7s} {'source':11s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
+            f"{'still p50':>9s} {'lat p50':>8s} {'lat p99':>8s} {'lat max':>8s} "
+            f"{'sensor kB/s':>11s} {'to panel kB/s':>13s} {'algo CPU-µs/s':>13s} "
+            f"{'µs/position':>11s} {'CPU %':>6s}")
     lines = [head, "-" * len(head)]
     for speed, by_src in results.items():
         for src, r in by_src.items():
             lines.append(
-                f"{speed:7s} {src:6s} {_num(r['rms_mm']):>7s} {_num(r['p95_mm']):>7s} "
+                f"{speed:7s} {src:11s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
+                f"{_num(r.get('moving_p95_mm')):>6s} {_num(r.get('still_p50_mm')):>9s} "
                 f"{_num(r['lat_p50_ms'], '{:.2f}'):>8s} {_num(r['lat_p99_ms'], '{:.2f}'):>8s} "
                 f"{_num(r['lat_max_ms'], '{:.2f}'):>8s} "
-                f"{_num((r['sensor_bytes_per_s'] or 0) / 1000):>12s} "
-                f"{_num((r['path_bytes_per_s'] or 0) / 1000):>14s} {_num(r['cpu_total'], '{:.0f}'):>6s}")
+                f"{_num((r['sensor_bytes_per_s'] or 0) / 1000):>11s} "
+                f"{_num((r['path_bytes_per_s'] or 0) / 1000):>13s} "
+                f"{_num(r.get('algo_cpu_us_per_s'), '{:.0f}'):>13s} "
+                f"{_num(r.get('algo_us_per_position'), '{:.1f}'):>11s} "
+                f"{_num(r['cpu_total'], '{:.0f}'):>6s}")
         ev, fr = by_src.get("event"), by_src.get("frame")
         if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
+            algo = ""
+            if ev.get("algo_cpu_us_per_s") and fr.get("algo_cpu_us_per_s"):
+                per_pos = (fr.get("algo_us_per_position") or 0) / (
+                    ev.get("algo_us_per_position") or 1)
+                algo = (f"; algorithm CPU x{fr['algo_cpu_us_per_s'] / ev['algo_cpu_us_per_s']:.1f}"
+                        f" per second, x{per_pos:.0f} per position")
             lines.append(f"{'':7s} frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
                          f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
-                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}")
+                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}{algo}")
+        parts = (ev or {}).get("latency_breakdown_ms") or {}
+        if parts:
+            lines.append(f"{'':7s} event latency parts p50/p99 ms: " + ", ".join(
+                f"{k} {_num(v.get('p50'), '{:.2f}')}/{_num(v.get('p99'), '{:.2f}')}"
+                for k, v in parts.items()))
     return "\n".join(lines)
 
 
@@ -64,20 +88,23 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
     speeds = list(results)
-    for i, (key, label) in enumerate((("rms_mm", "tracking error RMS (mm)"),
-                                      ("lat_p50_ms", "latency p50 (ms), bars: p99"))):
+    labels = list(dict.fromkeys(k for by in results.values() for k in by))
+    width = 0.8 / max(len(labels), 1)
+    for i, (key, label) in enumerate((("moving_p50_mm", "tracking error, ball moving, p50 (mm)"),
+                                      ("lat_p50_ms", "latency p50 (ms), bars: p99"),
+                                      ("algo_cpu_us_per_s", "algorithm CPU (µs per s)"))):
         ax = axes[i]
-        for j, src in enumerate(SOURCES):
+        for j, src in enumerate(labels):
             vals = [results[s].get(src, {}).get(key) or 0 for s in speeds]
-            xs = [k + (j - 0.5) * 0.38 for k in range(len(speeds))]
+            xs = [k + (j - (len(labels) - 1) / 2) * width for k in range(len(speeds))]
             if key == "lat_p50_ms":
                 p99 = [results[s].get(src, {}).get("lat_p99_ms") or 0 for s in speeds]
-                ax.bar(xs, vals, 0.36, label=src,
+                ax.bar(xs, vals, width * 0.95, label=src,
                        yerr=[[0] * len(vals), [max(0, b - a) for a, b in zip(vals, p99)]])
             else:
-                ax.bar(xs, vals, 0.36, label=src)
+                ax.bar(xs, vals, width * 0.95, label=src)
         ax.set_xticks(range(len(speeds)), speeds)
         ax.set_title(label)
         ax.legend()
@@ -100,35 +127,46 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
               help="passed to each eplcell up (default: its own)")
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False), default=None,
               help="folder for the runs, compare.json and compare.png")
+@click.option("--trackers", default="fresh", show_default=True,
+              help="the camera's tracker(s) for the event runs, comma list of fresh, paper "
+                   "(each is a row: event = fresh, event-paper = the paper's windows)")
 def command(speeds: str, path_: int, seed: int, duration: float, cycle_us: int | None,
-            out_dir: str | None) -> None:
+            out_dir: str | None, trackers: str) -> None:
     """Run the cell with the event and the frame source at each speed; print them side by side."""
     chosen = tuple(s.strip() for s in speeds.split(",") if s.strip())
     bad = [s for s in chosen if s not in SPEEDS]
     if bad or not chosen:
         raise click.BadParameter(f"unknown speed {', '.join(bad) or speeds!r}; known: "
                                  + ", ".join(SPEEDS), param_hint="--speeds")
+    modes = tuple(t.strip() for t in trackers.split(",") if t.strip())
+    if not modes or any(m not in ("fresh", "paper") for m in modes):
+        raise click.BadParameter(f"{trackers!r}: a comma list of fresh, paper",
+                                 param_hint="--trackers")
+    runs = [("event" if m == "fresh" else f"event-{m}", "event", m) for m in modes]
+    runs.append(("frame", "frame", None))
     out = Path(out_dir or Path("/tmp/eplcell", time.strftime("compare-%Y%m%d-%H%M%S")))
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict]] = {}
     for speed in chosen:
-        for src in SOURCES:
-            run = out / f"{speed}-{src}"
+        for label, src, mode in runs:
+            run = out / f"{speed}-{label}"
             report = run / "report.json"
             cmd = [sys.executable, "-m", "eplcell", "up", "--quiet", "--duration",
                    str(duration), "--source", src, "--speed", speed, "--path", str(path_),
                    "--seed", str(seed), "--run-dir", str(run), "--report", str(report)]
+            if mode:
+                cmd += ["--tracker", mode]
             if cycle_us:
                 cmd += ["--cycle-us", str(cycle_us)]
             click.echo("eplcell compare: " + " ".join(["eplcell", *cmd[3:]]), err=True)
             proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, timeout=duration + 180)
-            (out / f"{speed}-{src}.log").write_text(proc.stdout)
+            (out / f"{speed}-{label}.log").write_text(proc.stdout)
             if proc.returncode != 0 or not report.exists():
                 tail = "\n".join(proc.stdout.splitlines()[-8:])
-                raise click.ClickException(f"the {speed}/{src} run failed "
+                raise click.ClickException(f"the {speed}/{label} run failed "
                                            f"(exit {proc.returncode}):\n{tail}")
-            results.setdefault(speed, {})[src] = row(json.loads(report.read_text()))
+            results.setdefault(speed, {})[label] = row(json.loads(report.read_text()))
     (out / "compare.json").write_text(json.dumps(
         {"path": path_, "seed": seed, "duration_s": duration, "results": results}, indent=2))
     picture(out / "compare.png", results)

@@ -113,10 +113,16 @@ def _default_run_dir() -> str:
 @click.option("--cns", "foreign_cns", default="",
               help="foreign CNs on the segment: N, N=any (no identity check), "
                    "N=VENDOR:PRODUCT; each gets a host (namespace) of its own, see docs/interop.md")
+@click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
+              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: paper]")
+@click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
+                                 "3.1 / 2.0, .npz ...), replayed by the plant in real time")
 def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
-            report_path: str | None, cdc: str | None, foreign_cns: str) -> None:
+            report_path: str | None, cdc: str | None, foreign_cns: str, tracker: str | None,
+            events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     why_not = can_use_netns()
@@ -143,9 +149,16 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         # a foreign device in place of a cell CN: that appliance is not started
         replaced = {int(t.partition("=")[0]) for t in foreign_cns.split(",") if t.strip()}
         names = tuple(n for n in names if APPLIANCES[n] not in replaced)
+    if events_from:
+        if "plant" not in names:
+            raise click.UsageError("--events-from: the plant replays the recording; it is not "
+                                   "in --appliances")
+        events_from = str(Path(events_from).resolve())
+        click.echo("eplcell: events from the recording (the tracking error is scored against "
+                   "the simulated ball, not the recorded object)", err=True)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
                        speed=speed, cdc=os.path.abspath(cdc) if cdc else None,
-                       foreign_cns=foreign_cns)
+                       foreign_cns=foreign_cns, events_from=events_from, tracker=tracker)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
