@@ -108,7 +108,7 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
         ax.set_xticks(range(len(speeds)), speeds)
         ax.set_title(label)
         ax.legend()
-        if not any(results[sp].get(src, {}).get(key) for sp in speeds for src in SOURCES):
+        if not any(results[sp].get(src, {}).get(key) for sp in speeds for src in labels):
             ax.text(0.5, 0.5, "no figures in the reports", ha="center", va="center",
                     transform=ax.transAxes, color="0.4")
     fig.tight_layout()
