@@ -10,15 +10,32 @@ the cache) before the first cycle, not in it.
 """
 from __future__ import annotations
 
+import click
+
 from appliances.cn_camera import process_data
 from appliances.cn_camera.node import CameraNode, warm_up
 from appliances.common.cn_appliance import CnAppliance
+
+
+def power_up(od, values: dict) -> None:
+    """--tracker-mode: Tracker_Mode_U8 (0x2027) at power-up (None: the dictionary's)."""
+    mode = values.get("tracker_mode")
+    if mode is not None:
+        from appliances.cn_camera.params import TRACKER_INDEX
+
+        od.set(TRACKER_INDEX["mode"], 0, 1 if mode == "fresh" else 0)
+
 
 APPLIANCE = CnAppliance(
     name="cn_camera",
     summary="Run the event camera CN: zenoh events -> LDSI -> tracker -> PRes.",
     layout=process_data.LAYOUT, dictionary=process_data.object_dictionary,
-    make_app=CameraNode.on_bus, prepare=warm_up, node_id_option=True)
+    make_app=CameraNode.on_bus, prepare=warm_up, node_id_option=True,
+    own_options=(click.option("--tracker-mode", type=click.Choice(["fresh", "paper"]),
+                              default=None, help="Tracker_Mode_U8 (0x2027) at power-up "
+                              "[default: the dictionary's]"),),
+    power_up=power_up)
+
 
 if __name__ == "__main__":
     APPLIANCE.main()

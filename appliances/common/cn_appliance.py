@@ -86,16 +86,24 @@ class CnAppliance:
     prepare: Callable[[], None] | None = None
     #: offer --node-id (default: the layout's node ID)
     node_id_option: bool = False
+    #: the appliance's own power-up settings as command-line options (click options), and
+    #: what each writes into its dictionary: ``power_up(od, values)`` with the options' values
+    #: by name, after the shared options are configured (as stored parameters would be)
+    own_options: tuple[Callable[[Callable], Callable], ...] = ()
+    power_up: Callable[[ObjectDictionary, dict[str, object]], None] | None = None
 
     def command(self) -> click.Command:
         """The appliance's command line: the node, CN and zenoh options (node_cli)."""
         def main(**kwargs: object) -> None:
             zenoh = ZenohOptions.take(kwargs)
             node_id = kwargs.pop("node_id", self.layout.node_id)
-            run_cn_appliance(self, CnOptions.take(kwargs, node_id=node_id), zenoh)
+            options = CnOptions.take(kwargs, node_id=node_id)
+            run_cn_appliance(self, options, zenoh, own=kwargs)
 
         main.__doc__ = self.summary
         fn: Callable = zenoh_options(main)
+        for opt in reversed(self.own_options):
+            fn = opt(fn)
         if self.node_id_option:
             fn = click.option("--node-id", type=click.IntRange(1, 239),
                               default=self.layout.node_id, show_default=True)(fn)
@@ -107,13 +115,17 @@ class CnAppliance:
         self.command()(prog_name=f"python -m appliances.{self.name}")
 
 
-def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOptions) -> None:
-    """Start the appliance's node with its application, run it, close everything (module doc)."""
+def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOptions,
+                     own: dict[str, object] | None = None) -> None:
+    """Start the appliance's node with its application, run it, close everything (module doc).
+    ``own``: the values of the appliance's own options (:attr:`CnAppliance.own_options`)."""
     options.setup_process()
     if appliance.prepare is not None:
         appliance.prepare()
     od = appliance.dictionary()
     options.configure(od)
+    if appliance.power_up is not None:
+        appliance.power_up(od, own or {})
     session = zenoh.open_session()
     try:
         cfg = CnConfig(options.node_id, cycle_us=options.cycle_us, identity=identity_from_od(od))

@@ -40,8 +40,10 @@ SPEEDS = {"low": 0, "medium": 1, "high": 2}
 @click.option("--hmi-token-file", type=click.Path(dir_okay=False), default=None,
               help="operator token for HMI changes (created, random, if absent); "
                    "without it the HMI is view only")
+@click.option("--hmi-socket", type=click.Path(dir_okay=False), default=None,
+              help="the HMI on this UNIX socket too (with --hmi-host off: only there)")
 def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hmi_host,
-         hmi_port, hmi_token_file, **node) -> None:
+         hmi_port, hmi_token_file, hmi_socket, **node) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
     opts = MnOptions.take(node)
     opts.setup_process()
@@ -63,17 +65,18 @@ def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hm
     except OSError as exc:
         raise click.ClickException(f"Modbus/TCP server: {exc}")
     hmi = None
-    if hmi_host != "off":
+    if hmi_host != "off" or hmi_socket:
         from appliances.mn_panel.hmi.server import start_hmi
 
         try:
-            hmi = start_hmi(app, hmi_host, hmi_port, hmi_token_file)
+            hmi = start_hmi(app, None if hmi_host == "off" else hmi_host, hmi_port,
+                            hmi_token_file, hmi_socket)
         except OSError as exc:
             raise click.ClickException(f"--hmi-token-file: {exc}")
     t = opts.mn_transport()
     app.start_status(opts.status_file)
     try:
-        device = MnDevice(app.wrap_transport(t), cn_specs_from_od(od, opts.cns),
+        device = MnDevice(t, cn_specs_from_od(od, opts.cns),
                           MnConfig(cycle_us=opts.cycle_us, pres_spin_us=pres_spin_us,
                                    boot_times=BootTimes.from_od(od)), od)
         app.attach(device)

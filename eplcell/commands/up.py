@@ -1,16 +1,20 @@
 """`eplcell up`: start the cell, show a live status line, stop it cleanly."""
 from __future__ import annotations
 
-import json
+import contextlib
 import os
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
+from epltools.netns import NetnsError
 from eplcell.cell import Cell, can_use_netns
+from eplcell.outputs import write_outputs
+from eplcell.preflight import CellStartError
 from eplcell.topology import APPLIANCES, POWERLINK, START_ORDER, CellOptions
 
 #: the default set of appliances (`--appliances`)
@@ -31,7 +35,7 @@ def parse_appliances(text: str) -> tuple[str, ...]:
     return names
 
 
-#: the cell's design cycle (CELL.md §3)
+#: the cell's design cycle (docs/DESIGN.md, "Timing")
 SPEC_CYCLE_US = 1000
 
 
@@ -46,6 +50,34 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None) -> int:
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
     return 2 * SPEC_CYCLE_US if whole and cores < 4 else SPEC_CYCLE_US
+
+
+@contextlib.contextmanager
+def start_cell(cell: Cell) -> Iterator[Cell]:
+    """``with start_cell(Cell(...)) as cell:``; a cell that cannot start is one line that
+    says what to do (a taken port, no permission), not a traceback."""
+    try:
+        cell.start()
+    except (CellStartError, OSError, NetnsError) as exc:
+        cell.stop()
+        raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
+    except BaseException:
+        cell.stop()
+        raise
+    try:
+        yield cell
+    finally:
+        cell.stop()
+
+
+def start_error(exc: BaseException) -> str:
+    if isinstance(exc, PermissionError):
+        where = f" ({exc.filename})" if exc.filename else ""
+        return (f"{exc.strerror}{where}: give --run-dir a folder you can write, or run as root "
+                "for namespaces and real time")
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.strerror}" + (f": {exc.filename}" if exc.filename else "")
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
 def _default_run_dir() -> str:
@@ -81,10 +113,16 @@ def _default_run_dir() -> str:
 @click.option("--cns", "foreign_cns", default="",
               help="foreign CNs on the segment: N, N=any (no identity check), "
                    "N=VENDOR:PRODUCT; each gets a host (namespace) of its own, see docs/interop.md")
+@click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
+              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: paper]")
+@click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
+                                 "3.1 / 2.0, .npz ...), replayed by the plant in real time")
 def command(transport: str, duration: float | None, cycle_us: int | None, capture: str | None,
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
-            report_path: str | None, cdc: str | None, foreign_cns: str) -> None:
+            report_path: str | None, cdc: str | None, foreign_cns: str, tracker: str | None,
+            events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     why_not = can_use_netns()
@@ -121,18 +159,28 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         # a foreign device in place of a cell CN: that appliance is not started
         replaced = {int(t.partition("=")[0]) for t in foreign_cns.split(",") if t.strip()}
         names = tuple(n for n in names if APPLIANCES[n] not in replaced)
+    if events_from:
+        if "plant" not in names:
+            raise click.UsageError("--events-from: the plant replays the recording; it is not "
+                                   "in --appliances")
+        events_from = str(Path(events_from).resolve())
+        click.echo("eplcell: events from the recording (the tracking error is scored against "
+                   "the simulated ball, not the recorded object)", err=True)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
                        speed=speed, cdc=os.path.abspath(cdc) if cdc else None,
-                       foreign_cns=foreign_cns)
+                       foreign_cns=foreign_cns, events_from=events_from, tracker=tracker)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")
     run_dir = run_dir or _default_run_dir()
-    # HMI (issue 9): the operator token, made here so it can be printed before the panel runs
+    # the HMI's operator token, made here so it can be printed before the panel runs
     from appliances.mn_panel.hmi.server import load_or_create_token
 
-    Path(run_dir).mkdir(parents=True, exist_ok=True)
-    hmi_token = load_or_create_token(Path(run_dir, "hmi.token"))
+    try:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        hmi_token = load_or_create_token(Path(run_dir, "hmi.token"))
+    except OSError as exc:
+        raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
     stop = {"flag": False}
 
     def _sig(*_: object) -> None:
@@ -140,18 +188,19 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
 
     old = signal.signal(signal.SIGTERM, _sig)
     try:
-        with Cell(run_dir, transport, cycle_us, rt=rt, capture=capture, appliances=names,
-                  options=opts) as cell:
+        with start_cell(Cell(run_dir, transport, cycle_us, rt=rt, capture=capture,
+                             appliances=names, options=opts)) as cell:
             click.echo(f"eplcell: run folder {run_dir} ({transport})", err=True)
-            if "mn_panel" in cell.settings:  # HMI (issue 9)
+            if cell.removed_stale:
+                click.echo(f"eplcell: removed {len(cell.removed_stale)} network namespaces "
+                           "a killed run left behind (and what still ran in them)", err=True)
+            if cell.hmi is not None:
                 pan = cell.settings["mn_panel"]
-                url = f"http://{pan.ipv4}:{opts.hmi_port}/"
-                click.echo(f"eplcell: HMI {url}#token={hmi_token}  (operator token also in "
-                           f"{Path(run_dir, 'hmi.token')})", err=True)
+                click.echo(f"eplcell: HMI {cell.hmi.url}#token={hmi_token}  (operator token "
+                           f"also in {cell.folder.hmi_token})", err=True)
                 if pan.netns:
-                    click.echo(f"eplcell: the HMI listens in namespace {pan.netns}: e.g. "
-                               f"ip netns exec {pan.netns} chromium --no-sandbox {url}, or "
-                               "forward it, see docs/hmi.md", err=True)
+                    click.echo(f"eplcell: on the segment the HMI is "
+                               f"http://{pan.ipv4}:{opts.hmi_port}/", err=True)
             for n in opts.foreign_nodes():  # where the user's own device goes
                 if cell.segment is not None:
                     h = cell.segment.host(n)
@@ -162,45 +211,19 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
                 else:
                     click.echo(f"eplcell: foreign CN {n}: POWERLINK/UDP at 127.0.1.{n}:3819",
                                err=True)
-            end = time.monotonic() + duration if duration else None
-            last_line = 0.0
-            try:
-                while not stop["flag"] and (end is None or time.monotonic() < end):
-                    dead = cell.failed()
-                    if dead:
-                        for p in dead:
-                            click.echo(f"\neplcell: {p.name} exited with code "
-                                       f"{p.popen.returncode}; last log lines:\n"
-                                       f"{p.log_tail()}", err=True)
-                        sys.exit(1)
-                    if not quiet and time.monotonic() - last_line > 0.5:
-                        last_line = time.monotonic()
-                        line = cell.status_line()
-                        if sys.stderr.isatty():
-                            click.echo("\r\033[K" + line[:200], nl=False, err=True)
-                        else:
-                            click.echo(line, err=True)
-                    time.sleep(0.1)
-            except KeyboardInterrupt:
-                pass
-        summary = cell.statuses()  # the nodes wrote their final status as they stopped
-        if "plant" in names:
-            from eplcell import report as rep
-
-            report, arrays = rep.build(Path(run_dir), source=source or "event",
-                                       cpu_percent=cell.final_cpu,
-                                       capture=Path(capture) if capture else None)
-            out = Path(report_path) if report_path else Path(run_dir, "report.json")
-            out.write_text(json.dumps(report, indent=2))
-            rep.picture(out.with_suffix(".png"), report, arrays)
-            click.echo(rep.table(report))
-            click.echo(f"report: {out} (+ {out.with_suffix('.png').name})")
-        Path(run_dir, "summary.json").write_text(json.dumps(summary, indent=2))
-        click.echo("", err=True)
-        for name, st in summary.items():
-            state = (st or {}).get("state") or ("running" if st else "no status")
-            click.echo(f"{name:10s} {state}")
-        if capture:
-            click.echo(f"capture: {capture}")
+            live = None
+            if not quiet:
+                tty = sys.stderr.isatty()
+                live = (lambda ln: click.echo("\r\033[K" + ln[:200], nl=False, err=True)) if tty \
+                    else (lambda ln: click.echo(ln, err=True))
+            dead = cell.watch(duration, lambda: stop["flag"], live)
+            for p in dead:
+                click.echo(f"\neplcell: {p.name} exited with code {p.popen.returncode}; last "
+                           f"log lines:\n{p.log_tail()}", err=True)
+            if dead:
+                sys.exit(1)
+        for line in write_outputs(cell, source=source, capture=capture,
+                                  report_path=report_path):
+            click.echo(line)
     finally:
         signal.signal(signal.SIGTERM, old)

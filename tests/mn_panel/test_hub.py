@@ -29,17 +29,9 @@ from epl.dll.cn import CnConfig, ControlledNode
 from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od, identity_from_od
 from epl.transport.memory import MemoryHub
+from tests.helpers import wait_for
 
 CYCLE_US = 4000  # in-process threads share the GIL: a relaxed cycle (as tests/cn_drive_node)
-
-
-def wait_for(pred, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Segment:
@@ -62,7 +54,7 @@ class Segment:
         io.attach(self.io.app_hooks())
         self._loop(drive.cn, self.drive.idle)
         self._loop(io.cn, self.io.idle)
-        self.t = self.app.wrap_transport(self.hub.attach(240))
+        self.t = self.hub.attach(240)
         device = MnDevice(self.t, cn_specs_from_od(self.od, (2, 3)),
                           MnConfig(cycle_us=CYCLE_US, boot_listen_ms=5), self.od)
         self.app.attach(device)

@@ -1,0 +1,125 @@
+"""Helpers every test package shares: waiting for a condition, free ports, files that other
+processes write, stopping a process, skipping with the install line when a tool is missing.
+Import them from here (``from tests.helpers import ...``)."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+import pytest
+
+T = TypeVar("T")
+#: the repository root (the tests' processes run with it on PYTHONPATH)
+ROOT = Path(__file__).resolve().parents[1]
+#: the one command that installs every tool the tests use (the README's second command runs it)
+SETUP_COMMAND = "scripts/setup-test-env"
+#: errors a condition may raise while another process is still writing what it reads
+TRANSIENT = (OSError, ValueError, KeyError, TypeError)
+
+
+def wait_for(pred: Callable[[], T], timeout: float, what: str, step: float = 0.05,
+             transient: tuple[type[BaseException], ...] = TRANSIENT) -> T:
+    """The first true value of ``pred()`` within ``timeout`` s (``transient`` errors count as
+    not yet); AssertionError naming ``what`` when there is none."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            v = pred()
+        except transient:
+            v = None
+        if v:
+            return v
+        if time.monotonic() >= end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(step)
+
+
+def eventually(pred: Callable[[], object], timeout: float = 3.0, step: float = 0.01) -> bool:
+    """Whether ``pred()`` becomes true within ``timeout`` s (for ``assert eventually(...)``)."""
+    try:
+        wait_for(pred, timeout, "", step, ())
+    except AssertionError:
+        return False
+    return True
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """A JSON file another process writes; {} while it is absent or half written."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment of a child process that runs this checkout's code."""
+    return {**os.environ, "PYTHONPATH": str(ROOT), **extra}
+
+
+def stop_process(p: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL after ``timeout`` s; reaped either way."""
+    if p.poll() is None:
+        p.terminate()
+    try:
+        p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5)
+
+
+def install_hint(package: str) -> str:
+    """Where a missing tool comes from: the set-up command, or its Debian package."""
+    return f"run {SETUP_COMMAND} as root (or: apt-get install {package})"
+
+
+def missing_tool(tool: str, package: str | None = None) -> str | None:
+    """None when ``tool`` is on PATH; else a skip reason that says how to install it."""
+    if shutil.which(tool):
+        return None
+    return f"{tool} is not installed: {install_hint(package or tool)}"
+
+
+def needs_tool(tool: str, package: str | None = None) -> pytest.MarkDecorator:
+    """A skip mark for a test (or ``pytestmark``) that runs ``tool``."""
+    reason = missing_tool(tool, package)
+    return pytest.mark.skipif(reason is not None, reason=reason or "")
+
+
+def require_tools(*tools: str | tuple[str, str]) -> None:
+    """Skip the running test unless every tool (a name, or (name, Debian package)) is there."""
+    for t in tools:
+        tool, package = (t, t) if isinstance(t, str) else t
+        reason = missing_tool(tool, package)
+        if reason:
+            pytest.skip(reason)
+
+
+def pip_hint(extra: str = "test") -> str:
+    """Where a missing Python package comes from."""
+    return f"run {SETUP_COMMAND} as root (or: pip install -e '.[{extra}]')"
+
+
+def ink_by_panel(png: str | os.PathLike, panels: int) -> list[int]:
+    """Coloured pixels in each of ``panels`` side-by-side columns of a picture. Data is drawn
+    in colour (matplotlib's cycle, the HMI's ball and robot); axes, text and a panel's "no
+    data" note are black or grey, so an empty panel counts (next to) nothing."""
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    rgb = mpimg.imread(str(png))[..., :3]
+    coloured = (rgb.max(axis=2) - rgb.min(axis=2)) > 0.25
+    return [int(c.sum()) for c in np.array_split(coloured, panels, axis=1)]
