@@ -5,7 +5,8 @@ attaches to the node (:meth:`CnDevice.attach`, :meth:`MnDevice.attach`).
 The cycle engines (:mod:`epl.dll.mn`, :mod:`epl.dll.cn`) move bytes; this module is where the OD meets
 them, as openPOWERLINK's PDO and SDO modules sit beside its DLL:
 
-* CN: an SDO server on the OD (answers leave when the MN invites the CN); RPDO channel 0 copies
+* CN: an SDO server on the OD (answers leave when the MN invites the CN); the IdentResponse
+  reports 0x1020 VerifyConfiguration as it is; RPDO channel 0 copies
   the PReq payload into the OD, TPDO channel 0 builds the PRes payload from it after every PReq;
   0x1006 NMT_CycleLen_U32 and the 0x1C0B threshold follow SDO writes; 0x1F8C shows the NMT
   state; the DLL counters are mirrored into 0x1C0B.
@@ -61,7 +62,9 @@ class CnDevice:
         self.tpdo = TxPdo(od, 0)
         self._buf = bytearray(1490)
         hooks = CnHooks(on_rpdo=self._on_rpdo, tpdo=self._tpdo, asnd=self.sdo,
-                        on_transition=(self._on_transition,), wake_fds=app.wake_fds)
+                        on_transition=(self._on_transition,), wake_fds=app.wake_fds,
+                        verify_configuration=self._verify_configuration if 0x1020 in od
+                        else None)
         self.cn = cn = ControlledNode(transport, config, hooks)
         od.on_write(0x1006, 0, self._on_cycle_len)
         od.on_write(0x1C0B, 3, self._on_threshold)
@@ -72,6 +75,10 @@ class CnDevice:
         cn.cfg.pres_payload_size = self.tpdo.size
         cn.set_tpdo(self._tpdo())
         od.update(0x1F8C, 0, int(cn.state))
+
+    def _verify_configuration(self) -> tuple[int, int]:
+        """0x1020/1,2 as the MN last wrote them (the IdentResponse reports them)."""
+        return int(self.od.get(0x1020, 1)), int(self.od.get(0x1020, 2))
 
     def attach(self, app: CnAppHooks) -> None:
         """Attach the application: once, before the node's loop starts (the appliance's
@@ -172,12 +179,42 @@ class MnDevice:
         self.mn.queue_asnd(frame)
 
     def _configure(self, node: int) -> Future:
-        """Write the cycle length to the CN (§7.4.2.2.1, the CN's configuration)."""
-        cycle = self.od.read_bytes(0x1006, 0)
-        return self.sdo.write(node, 0x1006, 0, cycle)
+        """Configure a freshly identified CN (§7.4.2.2.1): its concise DCF from 0x1F22/node
+        (a CDC loaded into the MN, epl.cdc), unless the CN reports the VerifyConfigurationDate/
+        Time the MN expects (0x1F26/0x1F27 node, not 0), then the cycle length, as
+        openPOWERLINK's configuration manager does; without a DCF the cycle length only."""
+        writes = [(0x1006, 0, self.od.read_bytes(0x1006, 0))]
+        dcf = self._dcf(node)
+        if dcf:
+            ident = self.mn.cns[node].ident
+            expected = (int(self.od.get(0x1F26, node)), int(self.od.get(0x1F27, node)))
+            got = ((ident.verify_configuration_date, ident.verify_configuration_time)
+                   if ident is not None else (0, 0))
+            if expected != (0, 0) and got == expected:
+                log.info("CN %d: configuration %08X-%08X up to date, not downloaded", node,
+                         *expected)
+            else:
+                log.info("CN %d: downloading its DCF (%d entries; it has %08X-%08X, expected "
+                         "%08X-%08X)", node, len(dcf), *got, *expected)
+                writes = list(dcf) + writes
+        return sdo_download(self.sdo, node, writes)
+
+    def _dcf(self, node: int) -> list[tuple[int, int, bytes]] | None:
+        if 0x1F22 not in self.od:
+            return None
+        raw = self.od.get(0x1F22, node)
+        if not raw:
+            return None
+        from epl.cdc import CdcError, decode
+
+        try:
+            return decode(bytes(raw))
+        except CdcError as exc:
+            log.error("CN %d: 0x1F22/%d is no concise DCF (%s); not downloaded", node, node, exc)
+            return None
 
     def _on_cn_event(self, node: int, what: str) -> None:
-        if what.startswith("lost"):
+        if what.startswith(("lost", "reset")):  # a new attempt: nothing late of the old one
             self.sdo.close(node)
         if self.app.on_cn_event is not None:
             self.app.on_cn_event(node, what)
@@ -204,3 +241,28 @@ class MnDevice:
             self.app.on_process_data()
         for node, pdo in self.tpdo.items():
             mn.preq_payload[node] = pdo.pack()
+
+
+def sdo_download(sdo: SdoClient, node: int, writes: list[tuple[int, int, bytes]]) -> Future:
+    """Write ``writes`` (index, sub, data) to ``node`` one after another; the future fails
+    with the first write that fails (the rest is not sent), as a configuration manager does."""
+    done: Future = Future()
+    done.set_running_or_notify_cancel()
+    items = iter(writes)
+
+    def _next(prev: Future | None) -> None:
+        if prev is not None and prev.exception() is not None:
+            done.set_exception(prev.exception())
+            return
+        item = next(items, None)
+        if item is None:
+            done.set_result(None)
+            return
+        index, sub, data = item
+        try:
+            sdo.write(node, index, sub, data).add_done_callback(_next)
+        except ValueError as exc:
+            done.set_exception(exc)
+
+    _next(None)
+    return done

@@ -175,6 +175,8 @@ class Cell:
             from epltools.netns import DEFAULT_PREFIX, Segment, cleanup_stale
 
             nodes = tuple(APPLIANCES[a] for a in self.appliances if APPLIANCES[a] is not None)
+            # foreign CNs (`eplcell up --cns`): a host on the segment each, for the user's device
+            nodes += tuple(n for n in self.options.foreign_nodes() if n not in nodes)
             hosts = tuple(a for a in self.appliances if APPLIANCES[a] is None)
             #: namespaces a killed run left behind (and what ran in them), removed now
             self.removed_stale = cleanup_stale(DEFAULT_PREFIX)

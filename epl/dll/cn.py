@@ -19,6 +19,7 @@ from typing import Callable, Protocol
 
 from epl import frames as fr
 from epl.clock import mono_ns
+from epl.cn_status import CnStatus
 from epl.constants import MessageType, NMTState, RequestedServiceId
 from epl.dll.errors import ThresholdCounter
 from epl.nmt import COMMAND_EVENTS, NmtEvent, Transition, cn_state_machine
@@ -57,6 +58,8 @@ class CnHooks:
     on_transition: tuple[Callable[[Transition], None], ...] = ()
     #: descriptors that end a wait early (an application's "data to work on"): see Pollable
     wake_fds: tuple[int, ...] = ()
+    #: VerifyConfigurationDate/Time (0x1020/1,2) for each IdentResponse
+    verify_configuration: Callable[[], tuple[int, int]] | None = None
 
 
 @dataclass(frozen=True)
@@ -117,8 +120,8 @@ class ControlledNode:
         self.nmt.listeners.append(self._on_transition)
         self.counters = CnCounters(loss_of_soc=ThresholdCounter(config.loss_soc_threshold))
         self.asnd_queue: collections.deque[fr.Frame] = collections.deque()
-        self.static_errors = bytearray(8)
-        self.error_entries: list[fr.ErrorEntry] = []
+        #: the IdentResponse and StatusResponse it sends when a SoA invites it (epl.cn_status)
+        self.status = CnStatus(config, hooks.verify_configuration)
         self._pres = bytearray(10 + config.pres_payload_size)
         self._pres_len = len(self._pres)
         self._tpdo = bytes(config.pres_payload_size)
@@ -158,6 +161,11 @@ class ControlledNode:
             return True
         # not polled this cycle (or the PReq is late): after half a cycle, work anyway
         return mono_ns() - self._soc_mono > self.cfg.cycle_us * 500
+
+    def add_error(self, entry: fr.ErrorEntry) -> None:
+        """An error entry for the MN: listed in the StatusResponse, signalled by EN (§6.5)."""
+        if self.status.add_error(entry):
+            self._rebuild_pres()
 
     def queue_asnd(self, frame: fr.Frame) -> None:
         """Queue an ASnd; it leaves when the MN invites this node (UnspecifiedInvite)."""
@@ -215,6 +223,7 @@ class ControlledNode:
         except fr.DecodeError:
             self.counters.frames_undecodable += 1
             return
+        self.status.ea = preq.ea
         hooks = self.hooks
         if hooks.on_rpdo is not None and self.nmt.state == S.OPERATIONAL:
             hooks.on_rpdo(memoryview(preq.payload), preq.rd)
@@ -277,9 +286,12 @@ class ControlledNode:
             return
         svc = soa.requested_service_id
         if svc == RequestedServiceId.IDENT_REQUEST:
-            self._send_asnd(self._ident_response())
+            pr_rs = self._flags_pr_rs()
+            self._send_asnd(self.status.ident_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.STATUS_REQUEST:
-            self._send_asnd(self._status_response())
+            self.status.on_status_request(soa.er)
+            pr_rs = self._flags_pr_rs()
+            self._send_asnd(self.status.status_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.UNSPECIFIED_INVITE and self.asnd_queue:
             self._send_asnd(self.asnd_queue.popleft())
             self._rebuild_pres()
@@ -317,33 +329,16 @@ class ControlledNode:
 
     def _rebuild_pres(self) -> None:
         st = self.nmt.state
-        rd = 0x01 if st == S.OPERATIONAL else 0
+        rd = (0x01 if st == S.OPERATIONAL else 0) | (fr.PRES_EN if self.status.en else 0)
         n = len(self._tpdo)
         _PRES_HDR.pack_into(self._pres, 0, 0x04, fr.BROADCAST, self.cfg.node_id, int(st), rd,
                             self._flags_pr_rs(), 0, n)
         self._pres[10:10 + n] = self._tpdo
         self._pres_len = 10 + n
 
-    def _ident_response(self) -> fr.IdentResponse:
-        i = self.cfg.identity
-        pr_rs = self._flags_pr_rs()
-        return fr.IdentResponse(
-            src=self.cfg.node_id, dst=fr.MN, pr=pr_rs >> 3, rs=pr_rs & 7,
-            nmt_status=int(self.nmt.state), feature_flags=self.cfg.feature_flags, mtu=300,
-            poll_in_size=self.cfg.preq_payload_size, poll_out_size=self.cfg.pres_payload_size,
-            response_time=100_000, device_type=i.device_type, vendor_id=i.vendor_id,
-            product_code=i.product_code, revision_number=i.revision_number,
-            serial_number=i.serial_number, host_name=i.host_name)
-
-    def _status_response(self) -> fr.StatusResponse:
-        pr_rs = self._flags_pr_rs()
-        return fr.StatusResponse(src=self.cfg.node_id, dst=fr.MN, pr=pr_rs >> 3, rs=pr_rs & 7,
-                                 nmt_status=int(self.nmt.state),
-                                 static_error_bit_field=bytes(self.static_errors),
-                                 error_entries=tuple(self.error_entries[-14:]))
-
     # -- NMT ------------------------------------------------------------------------------
     def _reset_communication(self) -> None:
+        self.status.reset()
         self.counters.loss_of_soc.count = 0
         self._next_soc_ns = None
         self.asnd_queue.clear()

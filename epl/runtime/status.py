@@ -56,12 +56,24 @@ class StatusWriter:
         self.write()
 
 
+def app_status_path(status_file: str | None) -> str | None:
+    """Where a node's application writes its figures: ``<name>.app.json`` beside the node's
+    ``<name>.status.json`` (any other name: its extension replaced); None without a status file."""
+    if not status_file:
+        return None
+    if status_file.endswith(".status.json"):
+        return status_file[:-len(".status.json")] + ".app.json"
+    return os.path.splitext(status_file)[0] + ".app.json"
+
+
 def mn_snapshot(mn: ManagingNode) -> dict:
     return {
         "node": mn.node_id, "role": "mn", "state": mn.state.name,
         "counters": jsonable(mn.counters),
         "cns": {n: {"state": v.state.name, "boot": v.boot.name, "pres_received": v.pres_received,
                     "pres_missed": v.pres_missed, "lost": v.lost_count,
+                    "boot_step": mn.boot.cn[n].step.name, "boot_attempt": mn.boot.cn[n].attempt,
+                    "boot_timeouts": dict(mn.boot.cn[n].timeouts),
                     "loss_pres_cumulative": v.loss_pres.cumulative,
                     "pres_latency_us": mn.pres_latency_ns[n].summary()}
                 for n, v in mn.cns.items()},

@@ -12,8 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from appliances.cn_drive import process_data as dpd
-from appliances.cn_drive.cia402 import State
-from appliances.cn_drive.drive import UNITS_PER_RAD
+from appliances.common.cia402 import State
+from appliances.cn_drive.process_data import UNITS_PER_RAD
 from appliances.cn_io import process_data as ipd
 from epl.clock import now_ns
 from epl.od import ObjectDictionary
@@ -74,7 +74,7 @@ class Panel:
         self.v = od.values
         self.has_drive, self.has_io = drive, io
         self.d = dpd.DriveMirror(od) if drive else None
-        self.io = ipd.keys(ipd.MN_BASE) if io else {}
+        self.io = ipd.LAYOUT.keys(ipd.MN_BASE) if io else {}
         self.enable = True
         self.do_homing = True
         #: t (s since the motion started) -> target offset per axis, rad (None: hold)

@@ -60,6 +60,25 @@ def load_or_create_token(path: str | os.PathLike) -> str:
     return tok
 
 
+def start_hmi(app: "PanelApp", host: str | None, port: int, token_file: str | None,
+              unix_path: str | None = None) -> "HmiServer | None":
+    """The panel's HMI on ``host:port`` (None: no TCP) and the UNIX socket ``unix_path`` in its
+    own thread, changes allowed with the token in ``token_file`` (created if absent; None: view
+    only). A port in use is logged, never fatal (the cell runs on without its HMI): None then.
+    OSError if the token file cannot be made."""
+    token = load_or_create_token(token_file) if token_file else None
+    try:
+        hmi = HmiServer(app, host, port, token, unix_path).start()
+    except OSError as exc:
+        log.warning("HMI not started on %s:%d%s: %s", host, port,
+                    f" / {unix_path}" if unix_path else "", exc)
+        return None
+    log.info("HMI on %s (%s)", hmi.url,
+             "changes need the token in " + token_file if token_file
+             else "view only: no --hmi-token-file")
+    return hmi
+
+
 class HmiServer:
     """``start()`` binds (OSError if it cannot) and serves in a daemon thread; ``stop()``."""
 
