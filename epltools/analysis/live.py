@@ -79,11 +79,15 @@ class LiveTap:
             if ifname:
                 sock.bind((ifname, ETH_P_ALL))
             sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf)
-            except PermissionError:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
             sock.setblocking(False)
+            # seconds of frames: a window's analysis must not make the kernel drop any; root
+            # may go past net.core.rmem_max, others get what it allows
+            forced = rcvbuf
+            with contextlib.suppress(PermissionError):
+                sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, forced)
+                forced = 0
+            if forced:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, forced)
         except BaseException:
             sock.close()
             raise

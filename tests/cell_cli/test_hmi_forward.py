@@ -4,14 +4,12 @@ from __future__ import annotations
 import socket
 import threading
 import time
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 import pytest
 
 from eplcell.hmi_forward import HmiForwarder, bind_free_port
-from tests.helpers import wait_for
+from tests.helpers import http_get, wait_for
 
 
 class UnixHttp(threading.Thread):
@@ -51,14 +49,6 @@ class UnixHttp(threading.Thread):
         self.srv.close()
 
 
-def get(url: str) -> tuple[int, bytes]:
-    try:
-        with urllib.request.urlopen(url, timeout=5) as r:
-            return r.status, r.read()
-    except urllib.error.HTTPError as e:
-        return e.code, e.read()
-
-
 @pytest.fixture
 def sock_path(tmp_path: Path) -> Path:
     return tmp_path / "hmi.sock"
@@ -70,8 +60,8 @@ def test_requests_and_streams_pass_through(sock_path: Path) -> None:
     fwd = HmiForwarder(sock_path, port=0).start()
     try:
         assert fwd.url.startswith("http://127.0.0.1:") and fwd.port > 0
-        assert get(fwd.url + "api/state?x=1") == (200, b"GET /api/state?x=1 HTTP/1.1")
-        code, body = get(fwd.url + "stream")
+        assert http_get(fwd.url + "api/state?x=1") == (200, b"GET /api/state?x=1 HTTP/1.1")
+        code, body = http_get(fwd.url + "stream")
         assert code == 200 and body == b"".join(b"data: %d\n\n" % i for i in range(5))
         assert fwd.connections == 2
     finally:
@@ -82,11 +72,11 @@ def test_requests_and_streams_pass_through(sock_path: Path) -> None:
 def test_no_panel_yet_is_a_503_not_a_hang(sock_path: Path) -> None:
     fwd = HmiForwarder(sock_path, port=0).start()
     try:
-        code, body = get(fwd.url)
+        code, body = http_get(fwd.url)
         assert code == 503 and b"not up yet" in body
         panel = UnixHttp(sock_path)  # the panel comes up: the next request reaches it
         panel.start()
-        wait_for(lambda: get(fwd.url)[0] == 200, 5, "the panel behind the forwarder")
+        wait_for(lambda: http_get(fwd.url)[0] == 200, 5, "the panel behind the forwarder")
         panel.close()
     finally:
         fwd.stop()

@@ -18,6 +18,7 @@ from epl.device import MnDevice
 from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od
 from epl.transport.memory import MemoryHub
+from tests.helpers import http_get
 
 TOKEN = "s3cret-token"
 
@@ -28,14 +29,6 @@ def hmi():
     srv = HmiServer(app, "127.0.0.1", 0, TOKEN).start()
     yield app, srv, f"http://127.0.0.1:{srv.port}/"
     srv.stop()
-
-
-def get(url: str) -> tuple[int, bytes]:
-    try:
-        with urllib.request.urlopen(url, timeout=5) as r:
-            return r.status, r.read()
-    except urllib.error.HTTPError as e:
-        return e.code, e.read()
 
 
 def post(url: str, body: bytes, token: str | None = TOKEN) -> tuple[int, dict]:
@@ -50,12 +43,12 @@ def post(url: str, body: bytes, token: str | None = TOKEN) -> tuple[int, dict]:
 
 def test_routes_and_static(hmi) -> None:
     _, _, url = hmi
-    code, body = get(url)
+    code, body = http_get(url)
     assert code == 200 and b"/static/hmi.js" in body
-    assert get(url + "static/hmi.js")[0] == 200 and get(url + "static/hmi.css")[0] == 200
-    assert get(url + "static/../server.py")[0] == 404
-    assert get(url + "static/nope.js")[0] == 404 and get(url + "nope")[0] == 404
-    code, body = get(url + "api/state")
+    assert http_get(url + "static/hmi.js")[0] == 200 and http_get(url + "static/hmi.css")[0] == 200
+    assert http_get(url + "static/../server.py")[0] == 404
+    assert http_get(url + "static/nope.js")[0] == 404 and http_get(url + "nope")[0] == 404
+    code, body = http_get(url + "api/state")
     snap = json.loads(body)
     assert code == 200 and snap["mn"] is None and snap["geometry"]["table_mm"] == [400.0, 300.0]
 
@@ -86,7 +79,7 @@ def test_changes_need_the_token_and_reach_the_od(hmi) -> None:
         code, r = post(url, bad)
         assert code == 400 and r["ok"] is False, (bad, r)
     assert v[cmd_key("Path_U8")] == 3
-    snap = json.loads(get(url + "api/state")[1])
+    snap = json.loads(http_get(url + "api/state")[1])
     assert [c["name"] for c in snap["changes"]][-5:] == ["path", "speed", "source", "manual_x",
                                                          "light"]
 
@@ -113,7 +106,7 @@ def test_bad_http_is_answered_not_fatal(hmi) -> None:
         with socket.create_connection(("127.0.0.1", srv.port), timeout=5) as s:
             s.sendall(raw)
             assert s.recv(200).split(b" ")[1] in (b"400", b"405", b"413")
-    assert get(url + "api/state")[0] == 200
+    assert http_get(url + "api/state")[0] == 200
 
 
 def test_token_file_created_once(tmp_path) -> None:
