@@ -8,7 +8,6 @@ for the cycle: every cyclic frame (SoC, PReq, PRes, SoA) encodes and decodes in 
 """
 from __future__ import annotations
 
-import gc
 import json
 import os
 import platform
@@ -22,6 +21,7 @@ import epl
 from epl.constants import NMTCommandId, RequestedServiceId, SdoCommandId
 from epl.frames import (ErrorEntry, IdentResponse, NMTCommand, PReq, PRes, Sdo, SdoCommand, SoA,
                         SoC, StatusResponse, node_list_to_bits)
+from epltools.bench import gc_paused
 
 CYCLIC = ("SoC", "PReq", "PRes", "SoA")
 TARGET_US = 2.0
@@ -51,17 +51,12 @@ FRAMES: dict[str, epl.Frame] = {
 def _batches(fn: Callable[[], object], calls: int, batches: int) -> list[float]:
     """Per-call µs of each batch."""
     out = []
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
+    with gc_paused():
         for _ in range(batches):
             t0 = time.perf_counter_ns()
             for _ in range(calls):
                 fn()
             out.append((time.perf_counter_ns() - t0) / calls / 1000)
-    finally:
-        if enabled:
-            gc.enable()
     return out
 
 

@@ -7,7 +7,6 @@ of ~0.1 µs is included), so medians and tails come out, not just a mean.
 """
 from __future__ import annotations
 
-import gc
 import json
 import statistics
 import time
@@ -16,22 +15,18 @@ from collections.abc import Callable
 import click
 
 from appliances.cn_drive.drive import AxisCommand, Drive, DriveInputs
+from epltools.bench import gc_paused
 
 
 def _time_calls(fn: Callable[[int], object], n: int) -> list[float]:
     """Per-call durations in µs of fn(i) for i in range(n), GC paused as a cycle task would."""
     clock = time.perf_counter_ns
     out = [0.0] * n
-    gc_was = gc.isenabled()
-    gc.disable()
-    try:
+    with gc_paused():
         for i in range(n):
             t0 = clock()
             fn(i)
             out[i] = (clock() - t0) / 1000.0
-    finally:
-        if gc_was:
-            gc.enable()
     return out
 
 
