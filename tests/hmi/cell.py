@@ -34,6 +34,7 @@ class HmiCell(Cell):
                            operator_ack=False, score=False)
         names = ("plant", "cn_camera", "cn_drive", "cn_io", "mn_panel")
         transport = transport or ("raw" if can_use_netns() is None else "udp")
+        opts.rt = transport == "raw"  # as `eplcell up` runs a cell in namespaces
         super().__init__(str(run), transport, CYCLE_US, options=opts,
                          appliances=names + (("vision_pc",) if frames else ()),
                          extra_args={"plant": [] if frames else ["--no-frames"],

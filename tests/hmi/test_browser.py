@@ -100,7 +100,8 @@ def test_page_live_preset_by_sdo_and_token(tmp_path: Path) -> None:
             assert page.locator("#arm1").get_attribute("points")  # the robot is drawn
             # ... and seen: the table view's picture has the robot and the ball in colour
             shot = tmp_path / "hmi-table.png"
-            page.locator("#table").screenshot(path=str(shot))
+            page.screenshot(path=str(shot), clip=page.locator("#table").bounding_box(),
+                            timeout=60_000)
             ink = ink_by_panel(shot, 1)[0]
             assert ink > 2000, f"the table view shows no robot or ball ({ink} coloured pixels)"
 
