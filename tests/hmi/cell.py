@@ -34,7 +34,8 @@ class HmiCell(Cell):
                            operator_ack=False, score=False)
         names = ("plant", "cn_camera", "cn_drive", "cn_io", "mn_panel")
         transport = transport or ("raw" if can_use_netns() is None else "udp")
-        opts.rt = transport == "raw"  # as `eplcell up` runs a cell in namespaces
+        # no --rt: the browser shares the two cores, and SCHED_FIFO nodes spinning to each SoC
+        # would starve it (a user's browser runs on another machine)
         super().__init__(str(run), transport, CYCLE_US, options=opts,
                          appliances=names + (("vision_pc",) if frames else ()),
                          extra_args={"plant": [] if frames else ["--no-frames"],
