@@ -187,6 +187,8 @@ class Cell:
         elif self.capture_path:
             raise RuntimeError("--capture records the raw segment and needs root; over "
                                "UDP use: tshark -i lo -f 'udp port 3819' -w FILE.pcap")
+        self.options.hmi_forwarded = ("mn_panel" in self.appliances and "mn_panel" not in
+                                      self.stand_ins and self.options.hmi_port is not None)
         self.settings = settings(self.appliances, self.transport, self.segment, self.options)
         check_ports(ports_needed(self.settings))
         self.topology.nodes = as_dict(self.settings)
@@ -201,8 +203,7 @@ class Cell:
             self.warmup_s = time.monotonic() - t0
         if self.capture:
             self.capture.start()
-        if "mn_panel" in self.appliances and self.options.hmi_port is not None \
-                and "mn_panel" not in self.stand_ins:
+        if self.options.hmi_forwarded:
             from eplcell.hmi_forward import HmiForwarder
 
             self.hmi = HmiForwarder(self.folder.hmi_socket, port=self.options.hmi_port).start()

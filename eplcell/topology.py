@@ -57,6 +57,9 @@ class CellOptions:
     zenoh_port: int = ZENOH_PORT
     #: run the self-score recorder beside the plant
     score: bool = True
+    #: the orchestrator forwards the host's 127.0.0.1 to the HMI's UNIX socket (`eplcell up`);
+    #: a panel on the host itself then needs no TCP listener of its own
+    hmi_forwarded: bool = False
     #: boot the panel from this CDC (`eplcell cdc`): its CN list, cycle and each CN's DCF
     cdc: str | None = None
     #: foreign CNs on the segment besides the cell's (`--cns`: N, N=any, N=VENDOR:PRODUCT)
@@ -176,7 +179,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
         if opts.hmi_port is None:
             a += ["--hmi-host", "off"]
         else:
-            a += ["--hmi-host", s.ipv4 if s.netns else "off", "--hmi-port", str(opts.hmi_port),
+            tcp = "off" if opts.hmi_forwarded and not s.netns else s.ipv4
+            a += ["--hmi-host", tcp, "--hmi-port", str(opts.hmi_port),
                   "--hmi-socket", str(run_dir / "hmi.sock"),
                   "--hmi-token-file", str(run_dir / "hmi.token")]
     if s.name == "vision_pc":

@@ -61,3 +61,15 @@ def test_eplcell_node_builds_the_same_command_line(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "eplcell", "node", "toaster"], capture_output=True,
                        text=True, timeout=30)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_panel_listens_where_its_hmi_is_reached(tmp_path: Path) -> None:
+    s = settings(START_ORDER, "udp", None, CellOptions())
+    alone = argv(s["mn_panel"], CellOptions(), tmp_path)  # `eplcell node`: its own TCP port
+    assert alone[alone.index("--hmi-host") + 1] == "127.0.0.1"
+    up = argv(s["mn_panel"], CellOptions(hmi_forwarded=True), tmp_path)  # `eplcell up`
+    assert up[up.index("--hmi-host") + 1] == "off"
+    assert up[up.index("--hmi-socket") + 1] == str(tmp_path / "hmi.sock")
+    seg = settings(START_ORDER, "raw", FakeSegment(), CellOptions(hmi_forwarded=True))
+    ns = argv(seg["mn_panel"], CellOptions(hmi_forwarded=True), tmp_path)
+    assert ns[ns.index("--hmi-host") + 1] == "192.168.100.240"  # for the segment's hosts too
