@@ -74,3 +74,15 @@ def test_tracker_and_events_from_reach_the_camera_and_the_plant(tmp_path: Path) 
     plain = CellOptions()
     assert "--events-from" not in argv(s["plant"], plain, tmp_path)
     assert "--tracker-mode" not in argv(s["cn_camera"], plain, tmp_path)
+
+
+def test_the_panel_listens_where_its_hmi_is_reached(tmp_path: Path) -> None:
+    s = settings(START_ORDER, "udp", None, CellOptions())
+    alone = argv(s["mn_panel"], CellOptions(), tmp_path)  # `eplcell node`: its own TCP port
+    assert alone[alone.index("--hmi-host") + 1] == "127.0.0.1"
+    up = argv(s["mn_panel"], CellOptions(hmi_forwarded=True), tmp_path)  # `eplcell up`
+    assert up[up.index("--hmi-host") + 1] == "off"
+    assert up[up.index("--hmi-socket") + 1] == str(tmp_path / "hmi.sock")
+    seg = settings(START_ORDER, "raw", FakeSegment(), CellOptions(hmi_forwarded=True))
+    ns = argv(seg["mn_panel"], CellOptions(hmi_forwarded=True), tmp_path)
+    assert ns[ns.index("--hmi-host") + 1] == "192.168.100.240"  # for the segment's hosts too
