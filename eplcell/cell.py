@@ -21,6 +21,7 @@ from typing import Any
 
 from epl.clock import mono_ns
 
+from eplcell import sandbox
 from eplcell.preflight import check_ports, ports_needed
 from eplcell.run_folder import RunFolder, alive, child_env, read_json
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
@@ -203,7 +204,8 @@ class Cell:
             self.warmup_s = time.monotonic() - t0
         if self.capture:
             self.capture.start()
-        if self.options.hmi_forwarded:
+        # in a sandbox (eplcell.sandbox) the outer process forwards: it is on the host
+        if self.options.hmi_forwarded and not os.environ.get(sandbox.HMI_URL_ENV):
             from eplcell.hmi_forward import HmiForwarder
 
             self.hmi = HmiForwarder(self.folder.hmi_socket, port=self.options.hmi_port).start()
@@ -262,7 +264,8 @@ class Cell:
         env = child_env()
         log_path = self.folder.log(name)
         cmd = self._argv(name)
-        nice = NICENESS.get(name, 0) if os.geteuid() == 0 else max(0, NICENESS.get(name, 0))
+        privileged = os.geteuid() == 0 and not sandbox.inside()
+        nice = NICENESS.get(name, 0) if privileged else max(0, NICENESS.get(name, 0))
         if nice:
             cmd = ["nice", "-n", str(nice), *cmd]
         with open(log_path, "ab") as logf:

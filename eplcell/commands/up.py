@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from epltools.netns import NetnsError
+from eplcell import sandbox
 from eplcell.cell import Cell, can_use_netns
 from eplcell.outputs import write_outputs
 from eplcell.preflight import CellStartError
@@ -80,6 +81,16 @@ def start_error(exc: BaseException) -> str:
     return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
+def _inner_argv(run_dir: str) -> list[str]:
+    """This command line again for the sandboxed inner process, with the run folder fixed."""
+    args = sys.argv[1:]
+    i = args.index("up") if "up" in args else -1
+    rest = args[i + 1:]
+    if "--run-dir" not in rest and not any(a.startswith("--run-dir=") for a in rest):
+        rest = [*rest, "--run-dir", run_dir]
+    return ["up", *rest]
+
+
 def _default_run_dir() -> str:
     return os.path.join(os.environ.get("TMPDIR", "/tmp"), "eplcell",
                         time.strftime("run-%Y%m%d-%H%M%S"))
@@ -125,7 +136,19 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
             events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
+    if sandbox.inside():
+        sandbox.prepare()
     why_not = can_use_netns()
+    if why_not is not None and transport in ("auto", "raw") and not sandbox.inside():
+        # no root: the same namespaces and raw frames in a user namespace of the user's own
+        no_sandbox = sandbox.unavailable_reason()
+        if no_sandbox is None:
+            run_dir = run_dir or _default_run_dir()
+            Path(run_dir).mkdir(parents=True, exist_ok=True)
+            click.echo(f"eplcell: {why_not}: the cell runs in a user namespace of your own "
+                       "(raw Ethernet in namespaces, no real-time priorities)", err=True)
+            sys.exit(sandbox.run(_inner_argv(run_dir), run_dir, 8080))
+        why_not = f"{why_not}, and {no_sandbox}"
     if transport == "auto":
         transport = "raw" if why_not is None else "udp"
         if why_not is not None:
@@ -149,9 +172,9 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
                        f"{cycle_us} µs cycle (--cycle-us {SPEC_CYCLE_US} for 1 ms; see "
                        "docs/BENCHMARKS.md, whole cell)", err=True)
     if rt is None:
-        # six processes on two cores: without SCHED_FIFO the MN skipped 31 % of its 1 ms
-        # cycles and dropped each CN ~1/s; with it, 0 drops (docs/BENCHMARKS.md, whole cell)
-        rt = transport == "raw"
+        # real time where it can be had: as root on raw Ethernet (in a user namespace it is
+        # refused; docs/BENCHMARKS.md, whole cell, has the figures with and without)
+        rt = transport == "raw" and not sandbox.inside()
     from eplcell.commands.cdc import parse_cns
 
     parse_cns(foreign_cns)  # a bad item: one line, exit 2
@@ -194,11 +217,13 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
             if cell.removed_stale:
                 click.echo(f"eplcell: removed {len(cell.removed_stale)} network namespaces "
                            "a killed run left behind (and what still ran in them)", err=True)
-            if cell.hmi is not None:
+            hmi_url = cell.hmi.url if cell.hmi is not None else \
+                os.environ.get(sandbox.HMI_URL_ENV) if "mn_panel" in names else None
+            if hmi_url:
                 pan = cell.settings["mn_panel"]
-                click.echo(f"eplcell: HMI {cell.hmi.url}#token={hmi_token}  (operator token "
+                click.echo(f"eplcell: HMI {hmi_url}#token={hmi_token}  (operator token "
                            f"also in {cell.folder.hmi_token})", err=True)
-                if pan.netns:
+                if pan.netns and not sandbox.inside():
                     click.echo(f"eplcell: on the segment the HMI is "
                                f"http://{pan.ipv4}:{opts.hmi_port}/", err=True)
             for n in opts.foreign_nodes():  # where the user's own device goes
