@@ -8,6 +8,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -135,3 +136,52 @@ def ink_by_panel(png: str | os.PathLike, panels: int) -> list[int]:
     rgb = mpimg.imread(str(png))[..., :3]
     coloured = (rgb.max(axis=2) - rgb.min(axis=2)) > 0.25
     return [int(c.sum()) for c in np.array_split(coloured, panels, axis=1)]
+
+
+#: the plain user the unprivileged tests run as
+PLAIN_UID = 65534
+
+
+def as_plain_user(argv: list[str], env: dict[str, str]) -> list[str] | str:
+    """``argv`` run as uid 65534 (nobody), no capabilities, or why that cannot be done here.
+
+    The interpreter and this checkout must be readable by that user. Python builds under
+    /root (pyenv, as on the CI machine) are not, because /root is 0700: the command then runs
+    in a private mount namespace (made as root, gone with the process) where /root is a fresh
+    directory that holds only those trees, bind-mounted from the real one. Nothing on the
+    host changes.
+    """
+    for tool in ("unshare", "setpriv", "mount"):
+        if shutil.which(tool) is None:
+            return f"{tool} is missing (util-linux); install it with {SETUP_COMMAND}"
+    if os.geteuid() != 0:
+        return "needs root to become the plain user"
+    import sysconfig
+
+    needed = {Path(sys.prefix).resolve(), Path(sysconfig.get_paths()["purelib"]).resolve(),
+              ROOT.resolve()}
+    under_root = sorted({Path("/root", p.relative_to("/root").parts[0]) for p in needed
+                         if p.is_relative_to("/root")})
+    blocked = [p for p in needed if not p.is_relative_to("/root")
+               and not _traversable_by_others(p)]
+    if blocked:
+        return f"{blocked[0]} is not readable by a plain user"
+    env_args = [f"{k}={v}" for k, v in env.items()]
+    inner = ["setpriv", "--reuid", str(PLAIN_UID), "--regid", str(PLAIN_UID), "--clear-groups",
+             "--inh-caps=-all", "env", *env_args, *argv]
+    if not under_root:
+        return inner
+    script = ['keep=$(mktemp -d)', 'mount --bind /root "$keep"',
+              'mount -t tmpfs -o mode=755 eplcell-root /root']
+    for p in under_root:
+        script += [f'mkdir -p "{p}"', f'mount --bind "$keep/{p.relative_to("/root")}" "{p}"']
+    script.append('exec "$@"')
+    return ["unshare", "--mount", "--propagation", "private", "sh", "-c", "; ".join(script),
+            "sh", *inner]
+
+
+def _traversable_by_others(path: Path) -> bool:
+    for p in [path, *path.parents]:
+        if p.exists() and not os.stat(p).st_mode & 0o001:
+            return False
+    return True
