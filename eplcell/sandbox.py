@@ -118,3 +118,17 @@ def reenter_argv(run_dir: str | os.PathLike, argv: list[str]) -> list[str] | Non
         return None
     return ["nsenter", "--target", str(pid), "--user", "--mount", "--net", "--",
             sys.executable, "-m", "eplcell", *argv]
+
+
+def join(run_dir: str | os.PathLike) -> None:
+    """Run this command again inside the sandbox of the cell in `run_dir`, if that cell is
+    sandboxed and this process is outside it (a tool of a plain user acting on the segment:
+    `eplcell fault`); returns when there is nothing to join."""
+    if inside() or os.geteuid() == 0:
+        return
+    args = sys.argv[1:]
+    if "--run-dir" not in args and not any(a.startswith("--run-dir=") for a in args):
+        args = [*args, "--run-dir", str(run_dir)]
+    cmd = reenter_argv(run_dir, args)
+    if cmd is not None:
+        os.execvpe(cmd[0], cmd, dict(os.environ, **{ENV: "1"}))

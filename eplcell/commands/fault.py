@@ -25,6 +25,9 @@ def _run(run_dir: str | None) -> F.RunCell:
     if not path.exists():
         raise click.UsageError(f"no cell at {path}: start one with `eplcell up` or give "
                                "--run-dir")
+    from eplcell import sandbox
+
+    sandbox.join(path)  # a plain user's cell: act from inside its user namespace
     try:
         return F.RunCell.load(path)
     except F.FaultError as exc:

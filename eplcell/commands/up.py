@@ -36,21 +36,9 @@ def parse_appliances(text: str) -> tuple[str, ...]:
     return names
 
 
-#: the cell's design cycle (docs/DESIGN.md, "Timing")
+#: the cell's cycle (docs/DESIGN.md, "Timing"): 1 ms, as the paper's cell runs, whatever the
+#: number of cores (docs/BENCHMARKS.md, "Whole cell", has the figures on two)
 SPEC_CYCLE_US = 1000
-
-
-def default_cycle_us(names: tuple[str, ...], cores: int | None = None) -> int:
-    """1 ms, except for the whole cell (plant and vision PC too) on fewer than 4 cores.
-
-    Measured on the 2-core machine (docs/BENCHMARKS.md): with all six appliances at 1 ms, the
-    Python nodes, the plant and the vision PC want ~190 % of the two cores; the MN skips ~10 %
-    of its cycles and drops each CN a few times a minute, even under SCHED_FIFO, and the vision
-    PC starves. At 2 ms: no drop, ~0.7 % skipped, and the tracking error is a third.
-    """
-    cores = cores if cores is not None else (os.cpu_count() or 1)
-    whole = "plant" in names and "vision_pc" in names
-    return 2 * SPEC_CYCLE_US if whole and cores < 4 else SPEC_CYCLE_US
 
 
 @contextlib.contextmanager
@@ -102,8 +90,7 @@ def _default_run_dir() -> str:
 @click.option("--duration", type=click.FloatRange(min=0.5), default=None,
               help="seconds to run (default: until Ctrl-C)")
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=None,
-              help="POWERLINK cycle (0x1006); default 1000, or 2000 for the whole cell on "
-                   "fewer than 4 cores")
+              help="POWERLINK cycle (0x1006) [default: 1000]")
 @click.option("--capture", type=click.Path(dir_okay=False), default=None,
               help="write every frame of the segment to this pcap")
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
@@ -166,11 +153,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
             raise click.BadParameter(str(exc), param_hint="--cdc") from None
         cycle_us = int.from_bytes(raw, "little") if raw else None
     if cycle_us is None:
-        cycle_us = default_cycle_us(names)
-        if cycle_us != SPEC_CYCLE_US:
-            click.echo(f"eplcell: {len(names)} appliances on {os.cpu_count()} cores: "
-                       f"{cycle_us} µs cycle (--cycle-us {SPEC_CYCLE_US} for 1 ms; see "
-                       "docs/BENCHMARKS.md, whole cell)", err=True)
+        cycle_us = SPEC_CYCLE_US
     if rt is None:
         # real time where it can be had: as root on raw Ethernet (in a user namespace it is
         # refused; docs/BENCHMARKS.md, whole cell, has the figures with and without)
