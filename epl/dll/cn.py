@@ -343,7 +343,10 @@ class ControlledNode:
             pr_rs = self._flags_pr_rs()
             self._send_asnd(self.status.ident_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.STATUS_REQUEST:
+            en = self.status.en
             self.status.on_status_request(soa.er)
+            if self.status.en != en:  # ER = 1 cleared the entries: the PRes shows EN = 0 too
+                self._rebuild_pres()
             pr_rs = self._flags_pr_rs()
             self._send_asnd(self.status.status_response(self.nmt.state, pr_rs >> 3, pr_rs & 7))
         elif svc == RequestedServiceId.UNSPECIFIED_INVITE and self.asnd_queue:

@@ -69,6 +69,12 @@ class CnView:
     rpdo_t_ns: int = 0
     #: CLOCK_REALTIME ns when its last PReq was handed to the socket (latency's end point)
     preq_t_ns: int = 0
+    #: exception signalling (DS 301 §6.5.3): EN as its last PRes showed it, and EA as the MN
+    #: sends it; EN != EA: new error entries wait to be read by a StatusRequest
+    en: bool = False
+    ea: bool = False
+    #: the error entries of its last StatusResponse (the newest last)
+    error_entries: tuple = ()
     pres_received: int = 0
     pres_missed: int = 0
     lost_count: int = 0
@@ -231,7 +237,7 @@ class ManagingNode:
             if rd != self._rd:
                 self._rd = rd
                 for tx in self._preq_tx.values():
-                    tx.pl[4] = 0x01 if rd else 0
+                    tx.pl[4] = tx.pl[4] & ~fr.PREQ_RD | (fr.PREQ_RD if rd else 0)
             after = self.hooks.after_slot
             poll = self._poll_cn
             for node, view in self.cns.items():
@@ -288,6 +294,7 @@ class ManagingNode:
         if state is not None:
             view.state = state
         view.rs = f[5] & 0x07
+        view.en = f[4] & fr.PRES_EN != 0
         view.rpdo, view.rpdo_t_ns = bytes(f[10:10 + size]), t_ns
         self.pres_latency_ns[view.spec.node_id].append(latency_ns)
 
@@ -298,6 +305,11 @@ class ManagingNode:
 
     def _drop(self, view: CnView, reason: str) -> None:
         self.boot.lost(view, reason)  # reset it and boot it again (epl.boot)
+        # a reset CN starts its exception signalling over (EN = EA = 0)
+        view.en = view.ea = False
+        tx = self._preq_tx.get(view.spec.node_id)
+        if tx is not None:
+            tx.pl[4] &= ~fr.PREQ_EA
 
     # -- asynchronous phase -------------------------------------------------------------------
     def _async_phase(self, t_mono: int) -> None:
@@ -352,6 +364,9 @@ class ManagingNode:
         due = self.boot.status_request(self.counters.cycles)  # error signalling (epl.boot)
         if due is not None:
             return RequestedServiceId.STATUS_REQUEST, due[0]
+        for v in self.cns.values():  # new error entries signalled (EN != EA): read them
+            if v.en != v.ea and v.boot != CnBoot.UNIDENTIFIED:
+                return RequestedServiceId.STATUS_REQUEST, v.spec.node_id
         for _ in range(len(self._invite_rr)):
             node = self._invite_rr[0]
             self._invite_rr.rotate(-1)
@@ -405,10 +420,29 @@ class ManagingNode:
             self.boot.on_ident(view, frame)
         elif isinstance(frame, fr.StatusResponse):
             self.boot.on_status(view, frame)
+            self._acknowledge(view, frame)
         elif isinstance(frame, fr.Sdo) and self.hooks.on_asnd is not None:
             self.hooks.on_asnd(frame)
         elif isinstance(frame, fr.NMTRequest):
             log.info("CN %d requests NMT command 0x%02X", frame.src, frame.requested_command_id)
+
+    def _acknowledge(self, view: CnView, frame: fr.StatusResponse) -> None:
+        """The error entries are read: EA follows EN in the CN's PReqs (DS 301 §6.5.3), so the
+        CN may signal its next entries; new entries are logged once."""
+        old = view.error_entries
+        view.error_entries = frame.error_entries
+        for e in frame.error_entries:
+            if e not in old:
+                log.warning("CN %d error entry: type 0x%04X code 0x%04X time %d info %s",
+                            view.spec.node_id, e.entry_type, e.error_code, e.time_stamp,
+                            e.additional_information)
+        en = frame.en
+        view.en = en
+        if view.ea != en:
+            view.ea = en
+            tx = self._preq_tx.get(view.spec.node_id)
+            if tx is not None:
+                tx.pl[4] = tx.pl[4] & ~fr.PREQ_EA | (fr.PREQ_EA if en else 0)
 
     def _on_transition(self, tr: Transition) -> None:
         log.info("MN: %s -> %s (%s, %s)", tr.old.name, tr.new.name, tr.transition_id,
