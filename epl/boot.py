@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from enum import Enum, auto
+from enum import Enum, IntEnum, auto
 from typing import TYPE_CHECKING
 
 from epl import frames as fr
@@ -49,7 +49,7 @@ _STATES = frozenset(int(s) for s in NMTState)
 _ISOCHRONOUS_MN = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
 
 
-class CnBoot(Enum):
+class CnBoot(IntEnum):  # IntEnum: hashed in C, looked up every cycle
     """Where the MN is in booting one CN, as the cycle engine needs it: who is asked to
     identify itself (UNIDENTIFIED), who is polled in the isochronous phase (IDENTIFIED,
     OPERATIONAL). The finer step is :class:`Step`."""
@@ -61,7 +61,7 @@ class CnBoot(Enum):
     LOST = auto()
 
 
-class Step(Enum):
+class Step(IntEnum):
     """One CN's boot step (§7.4.2.2: BOOT_STEP1 identification and configuration, BOOT_STEP2
     NMTEnableReadyToOperate, then NMTStartNode), each with the 0x1F89 entry that bounds it."""
 
@@ -159,6 +159,8 @@ class BootUp:
         self.mn = mn
         self.times = times or BootTimes()
         self.cn: dict[int, CnBootState] = {n: CnBootState() for n in mn.cns}
+        #: the CNs not identified (yet, or again): the MN's IdentRequests go to these only
+        self.unidentified: set[int] = set(mn.cns)
         cyc = mn.cfg.cycle_us * 1000
         #: an NMT command is sent again when the CN has not moved after this long
         self.resend_ns = max(20 * cyc, 100_000_000)
@@ -170,7 +172,11 @@ class BootUp:
         rec = self.cn[view.spec.node_id]
         rec.step = step
         rec.since_ns = rec.sent_ns = mono_ns() if now is None else now
-        view.boot = _COARSE[step]
+        view.boot = coarse = _COARSE[step]
+        if coarse == CnBoot.UNIDENTIFIED:
+            self.unidentified.add(view.spec.node_id)
+        else:
+            self.unidentified.discard(view.spec.node_id)
 
     def _command(self, view: CnView, command: NMTCommandId, now: int) -> None:
         self.mn.send_nmt_command(view.spec.node_id, command)
@@ -349,9 +355,17 @@ class BootUp:
 
     def _cn_step(self, view: CnView, rec: CnBootState, mn_state: NMTState, now: int) -> None:
         step = rec.step
-        timeout = self._timeout_ns(step)
         if step == Step.IDENTIFY:
             return
+        if step == Step.OPERATIONAL:  # the steady state, every cycle: only watch for a fall
+            rank = _RANK.get(view.state, -1)
+            if 0 <= rank < rec.reached:
+                log.warning("CN %d fell back to %s (boot step %s): booting it again from "
+                            "PRE_OPERATIONAL_2", view.spec.node_id, view.state.name, step.name)
+                rec.reached = rank
+                self._enter(view, Step.WAIT_PREOP2, now)
+            return
+        timeout = self._timeout_ns(step)
         if step == Step.RESET:
             if timeout and now - rec.sent_ns >= timeout:  # no answer: send the reset again
                 rec.timeouts[step.name] = rec.timeouts.get(step.name, 0) + 1
@@ -418,8 +432,11 @@ class BootUp:
         mn = self.mn
         now = mono_ns()
         st = mn.nmt.state
+        recs = self.cn
         for node, view in mn.cns.items():
-            self._cn_step(view, self.cn[node], st, now)
+            self._cn_step(view, recs[node], st, now)
+        if st == S.OPERATIONAL:
+            return
         mandatory = [v for v in mn.cns.values() if v.spec.mandatory]
         if st == S.PRE_OPERATIONAL_1:
             if all(v.boot in (CnBoot.IDENTIFIED, CnBoot.OPERATIONAL) for v in mandatory):

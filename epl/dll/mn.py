@@ -343,35 +343,40 @@ class ManagingNode:
 
     def _schedule(self) -> tuple[RequestedServiceId, int]:
         """Which asynchronous service this cycle's SoA asks for (one per cycle)."""
-        answers_due = any(self.cns[n].boot != CnBoot.UNIDENTIFIED for n in self._sdo_invites) \
-            or any(v.rs > 0 for v in self.cns.values())
-        if self.asnd_queue and not (self._own_slot_last and answers_due):
-            self._own_slot_last = True
-            return RequestedServiceId.UNSPECIFIED_INVITE, self.node_id
+        if self.asnd_queue:
+            # its own frame, unless it sent one last cycle and a CN's answer is due
+            answers_due = any(self.cns[n].boot != CnBoot.UNIDENTIFIED
+                              for n in self._sdo_invites) \
+                or any(v.rs > 0 for v in self.cns.values())
+            if not (self._own_slot_last and answers_due):
+                self._own_slot_last = True
+                return RequestedServiceId.UNSPECIFIED_INVITE, self.node_id
         self._own_slot_last = False
         for node in list(self._sdo_invites):
             self._sdo_invites[node] -= 1
             if self._sdo_invites[node] <= 0:
                 del self._sdo_invites[node]
         # CNs that signalled a pending frame (RS) or have an SDO answer due
-        for _ in range(len(self._invite_rr)):
-            node = self._invite_rr[0]
-            self._invite_rr.rotate(-1)
-            v = self.cns[node]
-            if v.boot != CnBoot.UNIDENTIFIED and (v.rs > 0 or node in self._sdo_invites):
-                v.rs = 0
-                return RequestedServiceId.UNSPECIFIED_INVITE, node
+        if self._sdo_invites or self._any_rs():
+            for _ in range(len(self._invite_rr)):
+                node = self._invite_rr[0]
+                self._invite_rr.rotate(-1)
+                v = self.cns[node]
+                if v.boot != CnBoot.UNIDENTIFIED and (v.rs > 0 or node in self._sdo_invites):
+                    v.rs = 0
+                    return RequestedServiceId.UNSPECIFIED_INVITE, node
         due = self.boot.status_request(self.counters.cycles)  # error signalling (epl.boot)
         if due is not None:
             return RequestedServiceId.STATUS_REQUEST, due[0]
         for v in self.cns.values():  # new error entries signalled (EN != EA): read them
             if v.en != v.ea and v.boot != CnBoot.UNIDENTIFIED:
                 return RequestedServiceId.STATUS_REQUEST, v.spec.node_id
-        for _ in range(len(self._invite_rr)):
-            node = self._invite_rr[0]
-            self._invite_rr.rotate(-1)
-            if self.cns[node].boot == CnBoot.UNIDENTIFIED:
-                return RequestedServiceId.IDENT_REQUEST, node
+        if self.boot.unidentified:
+            for _ in range(len(self._invite_rr)):
+                node = self._invite_rr[0]
+                self._invite_rr.rotate(-1)
+                if self.cns[node].boot == CnBoot.UNIDENTIFIED:
+                    return RequestedServiceId.IDENT_REQUEST, node
         self._status_due += 1
         if self._status_due >= self.cfg.status_request_interval // max(1, len(self.cns)):
             self._status_due = 0
@@ -379,6 +384,12 @@ class ManagingNode:
             self._invite_rr.rotate(-1)
             return RequestedServiceId.STATUS_REQUEST, node
         return RequestedServiceId.NO_SERVICE, 0
+
+    def _any_rs(self) -> bool:
+        for v in self.cns.values():
+            if v.rs:
+                return True
+        return False
 
     def _soa_flags(self, svc: int, target: int) -> int:
         """The SoA's EA/ER flags for the invited node (error signalling, DS 301 §6.5): ER in a

@@ -6,6 +6,8 @@ holding the GIL the cycle needs.
 """
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 
@@ -15,7 +17,9 @@ class SampleRing:
     def __init__(self, size_pow2: int = 4096) -> None:
         if size_pow2 & (size_pow2 - 1):
             raise ValueError("size must be a power of two")
-        self._buf = np.zeros(size_pow2, dtype=np.int64)
+        # an array.array: storing one int into it from Python costs a fraction of a numpy
+        # item assignment; numpy reads it in place (np.frombuffer) for the summaries
+        self._buf = array("q", bytes(8 * size_pow2))
         self._mask = size_pow2 - 1
         self.count = 0
 
@@ -26,7 +30,7 @@ class SampleRing:
     def values(self) -> np.ndarray:
         """The retained samples (oldest first is not guaranteed: order does not matter here)."""
         n = min(self.count, self._mask + 1)
-        return self._buf[:n].copy()
+        return np.frombuffer(self._buf, dtype=np.int64, count=n).copy()
 
     def __len__(self) -> int:
         return min(self.count, self._mask + 1)

@@ -218,6 +218,8 @@ PACKET_VERSION, PACKET_RX_RING, TPACKET_V2 = 10, 5, 1
 TP_STATUS_USER, TP_STATUS_COPY = 1, 2
 #: slot size (a whole Ethernet frame + tpacket2_hdr + sockaddr_ll fits) and ring block size
 RING_FRAME, RING_BLOCK = 2048, 1 << 16
+#: a slot's stride in 32-bit words (its status word is the first)
+_STRIDE = RING_FRAME // 4
 #: struct tpacket2_hdr: tp_status, tp_len, tp_snaplen, tp_mac, tp_net, tp_sec, tp_nsec, vlan
 _TP2_HDR = struct.Struct("IIIHHII")
 #: sockaddr_ll follows the header at TPACKET_ALIGN(sizeof(tpacket2_hdr)) = 32; its
@@ -440,13 +442,17 @@ class RawTransport(Transport):
         select.select((self._fd, *self.wake_fds) if wake else (self._fd,), (), (), timeout)
 
     def next_frame(self) -> memoryview | None:
-        """The next valid frame from the deferred ring, then the main ring (no system call)."""
+        """The next valid frame from the deferred ring, then the main ring (no system call;
+        an empty ring with no slot held costs one word compare here)."""
         d = self._dring
-        if d is not None:
+        if d is not None and (d.held >= 0 or d.words[d.i * _STRIDE] & TP_STATUS_USER):
             f = self._accept(d)
             if f is not None:
                 return f
-        return self._accept(self._ring)
+        r = self._ring
+        if r.held < 0 and not r.words[r.i * _STRIDE] & TP_STATUS_USER:
+            return None
+        return self._accept(r)
 
     def _accept(self, ring: RxRing) -> memoryview | None:
         counters = self.counters
