@@ -12,6 +12,7 @@ from eplcell.cli import LazyGroup
 #: benchmark name -> module defining a click command `command`
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
+    "stacks": "epltools.bench.stacks",
     "segment": "eplcell.bench_segment",
     "live": "eplcell.bench_live",
     "plant": "epltools.bench.plant",
