@@ -7,8 +7,9 @@ in the node's thread, in :meth:`CameraApp.step` (the device's application step, 
 the SDO server (which also runs in the node's thread) never race.
 
 When: the CN answers its PReq with a PRes it built beforehand, so work done between the SoC and
-our PReq would delay the PRes. :class:`CyclePhase` holds the work back in that window (bounded
-by half a cycle, in case the PReq never comes) and lets it run right after the PRes has left;
+our PReq would delay the PRes. The CN's own rule holds the work back in that window (bounded by
+half a cycle, in case the PReq never comes: ControlledNode.app_may_run, which also keeps the
+inbox's eventfd from waking the loop meanwhile) and lets it run right after the PRes has left;
 outside the cyclic states (no PReq expected) the work runs whenever the node wakes. After a
 step that changed the TPDO objects, the device re-packs the PRes at once (:class:`CameraNode`),
 so a position leaves with the very next PRes.
@@ -347,32 +348,23 @@ class CameraApp:
 
 
 class CyclePhase:
-    """Decides when the application may work without delaying the CN's PRes (module doc)."""
+    """When the application may work without delaying the CN's PRes: the CN's own rule
+    (ControlledNode.app_may_run, which the device's step applies too, so the two never
+    disagree: a second rule of its own kept the loop spinning on the inbox's eventfd), and
+    whether our PRes left since the last step (the latency parts' "wait for PReq")."""
 
     def __init__(self, cn) -> None:
         self.cn = cn
-        c = cn.counters
-        self._soc, self._preq = c.soc_received, c.preq_received
-        self._soc_mono = 0
+        self._preq = cn.counters.preq_received
         #: set when may_work() saw a new PReq (our PRes left); the caller clears it
         self.pres_left = False
 
     def may_work(self) -> bool:
-        c = self.cn.counters
-        if c.preq_received != self._preq:  # our PRes just left: the rest of the cycle is ours
-            self._preq, self._soc = c.preq_received, c.soc_received
-            self._soc_mono = 0
+        preq = self.cn.counters.preq_received
+        if preq != self._preq:
+            self._preq = preq
             self.pres_left = True
-            return True
-        if c.soc_received != self._soc:  # a new cycle began and our PReq has not come yet
-            if self._soc_mono == 0:
-                self._soc_mono = mono_ns()
-            if (self.cn.state in _CYCLIC
-                    and mono_ns() - self._soc_mono < self.cn.cfg.cycle_us * 500):
-                return False
-            self._soc = c.soc_received  # no PReq this cycle (or not in the cyclic states)
-        self._soc_mono = 0
-        return True
+        return self.cn.app_may_run()
 
 
 class CameraNode:

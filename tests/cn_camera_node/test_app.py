@@ -277,28 +277,33 @@ def test_the_xdd_lists_the_camera_objects_with_their_limits() -> None:
 
 
 def test_work_waits_between_soc_and_our_preq_only() -> None:
-    from types import SimpleNamespace
-
+    """The camera works when the CN's rule lets it: not between a SoC and our PReq (PRes
+    first), at the latest half a cycle after the SoC, always outside the cyclic states."""
     from appliances.cn_camera.node import CyclePhase
+    from epl import frames as fr
     from epl.constants import NMTState as S
+    from epl.dll.cn import CnConfig, ControlledNode
+    from epl.transport.memory import MemoryHub
 
-    cn = SimpleNamespace(counters=SimpleNamespace(soc_received=0, preq_received=0),
-                         state=S.OPERATIONAL, cfg=SimpleNamespace(cycle_us=100_000))
-    phase = CyclePhase(cn)
-    assert phase.may_work()  # nothing happened yet
-    cn.counters.soc_received += 1
-    assert not phase.may_work() and not phase.may_work()  # our PReq is due: PRes first
-    cn.counters.preq_received += 1
-    assert phase.may_work()  # PRes left: the rest of the cycle is the application's
-    assert phase.may_work()
-    cn.state = S.PRE_OPERATIONAL_1  # no PReq expected in PRE_OPERATIONAL_1
-    cn.counters.soc_received += 1
-    assert phase.may_work()
-    cn.state, cn.cfg.cycle_us = S.OPERATIONAL, 1  # a PReq that never comes: half a cycle
-    cn.counters.soc_received += 1
-    assert not phase.may_work()
-    time.sleep(0.001)
-    assert phase.may_work()
+    with MemoryHub() as hub:
+        mn, cn = hub.attach(240), ControlledNode(hub.attach(1), CnConfig(1, cycle_us=100_000))
+        phase = CyclePhase(cn)
+        assert phase.may_work() and not phase.pres_left  # nothing happened yet
+        soc = fr.encode(fr.SoC(net_time=1, relative_time=1))
+        for _ in range(2):  # NOT_ACTIVE -> PRE_OPERATIONAL_1 -> PRE_OPERATIONAL_2
+            mn.send(soc, fr.BROADCAST)
+            cn.poll(0.5)
+        assert cn.state == S.PRE_OPERATIONAL_2
+        assert not phase.may_work()  # a SoC came, our PReq is due: PRes first
+        mn.send(fr.encode(fr.PReq(dst=1)), 1)
+        cn.poll(0.5)
+        assert phase.may_work() and phase.pres_left  # PRes left: the rest is the application's
+        cn.set_cycle(2000)
+        mn.send(soc, fr.BROADCAST)
+        cn.poll(0.5)
+        assert not phase.may_work()
+        time.sleep(0.002)  # a PReq that never comes: after half a cycle, work anyway
+        assert phase.may_work()
 
 
 def test_algorithm_cost_and_latency_parts_are_measured(stream) -> None:
