@@ -195,11 +195,14 @@ class CameraApp:
             self.reset()
             changed = True
         inbox = self._inbox
+        # the eventfd is read before the inbox is drained (a later batch wakes us again), and
+        # read even when the inbox is empty: a batch that arrived between the drain and its
+        # writer's eventfd_write left it readable with nothing to do, and kept the loop awake
+        try:
+            os.eventfd_read(self.wake_fd)
+        except BlockingIOError:
+            pass
         if inbox:
-            try:
-                os.eventfd_read(self.wake_fd)  # before draining: a later batch wakes us again
-            except BlockingIOError:
-                pass
             changed = True
             while inbox:
                 self.process(*inbox.popleft())

@@ -220,13 +220,17 @@ class ControlledNode:
             if nxt is not None:
                 left = (nxt - now) / 1e9
                 timeout = left if left < timeout else timeout
-            if self.answered or not self._answers_preq:
-                t.wait(timeout if timeout > 0.0 else 0.0)
-            else:
+            if timeout < 0.0:
+                timeout = 0.0
+            hold = 0.0
+            if t.wake_fds and not self.answered and self._answers_preq:
                 # between the SoC and our PRes the application may not run: its descriptors
                 # would only wake the loop for nothing; frames, and the end of the hold, do
                 hold = (self._soc_mono + self.cfg.cycle_us * 500 - now) / 1e9
-                t.wait(max(0.0, min(timeout, hold)), wake=False)
+            if hold > 0.0:
+                t.wait(hold if hold < timeout else timeout, wake=False)
+            else:
+                t.wait(timeout)
             f = t.next_frame()
         dispatch = self._dispatch
         while f is not None:
