@@ -14,6 +14,7 @@ from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig
 from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
+from epl.od import ObjectDictionary
 from epl.profiles import node_profile
 from epl.runtime.process import cn_specs_from_od, identity_from_od, run_cn, run_mn
 
@@ -35,13 +36,12 @@ def mn_cmd(**kwargs) -> None:
     run_mn(device, duration=opts.duration, status_file=opts.status_file, control=opts.control)
 
 
-@cli.command("cn")
-@cn_options
-@click.option("--node-id", type=click.IntRange(1, 239), required=True)
-def cn_cmd(**kwargs) -> None:
-    opts = CnOptions.take(kwargs)
-    opts.setup_process()
-    node_id = opts.node_id
+def bare_cn_dictionary(node_id: int) -> ObjectDictionary:
+    """The dictionary of a bare CN `node_id` at its defaults: for a node of the cell (1, 2, 3)
+    the appliance's process data (objects and default mapping) with no application, what a
+    configuration tool (a CDC's DCF) finds on that node and the MN expects of it; for any other
+    node the standard communication objects only. The CN swarm (epltools.swarm) builds its
+    nodes with this too."""
     layout = None
     try:
         profile = node_profile(node_id)
@@ -49,8 +49,6 @@ def cn_cmd(**kwargs) -> None:
 
         app = APPLIANCE_OF.get(profile.name)
         if app is not None and app != "mn_panel":
-            # the appliance's process data (objects and default mapping), no application:
-            # what a configuration tool (a CDC's DCF) finds on that node
             import importlib
 
             layout = importlib.import_module(f"appliances.{app}.process_data").LAYOUT
@@ -64,8 +62,18 @@ def cn_cmd(**kwargs) -> None:
     od = profile.object_dictionary()
     if layout is not None:
         layout.configure_cn(od)
+    return od
+
+
+@cli.command("cn")
+@cn_options
+@click.option("--node-id", type=click.IntRange(1, 239), required=True)
+def cn_cmd(**kwargs) -> None:
+    opts = CnOptions.take(kwargs)
+    opts.setup_process()
+    od = bare_cn_dictionary(opts.node_id)
     opts.configure(od)
-    cfg = CnConfig(node_id, cycle_us=opts.cycle_us, identity=identity_from_od(od))
+    cfg = CnConfig(opts.node_id, cycle_us=opts.cycle_us, identity=identity_from_od(od))
     run_cn(CnDevice(opts.cn_transport(), cfg, od), duration=opts.duration,
            status_file=opts.status_file)
 

@@ -23,6 +23,7 @@ BENCHES: dict[str, str] = {
     "tracker": "appliances.cn_camera.bench_tracker",
     "vision": "epltools.bench.vision",
     "panel": "epltools.bench.panel",
+    "scale": "epltools.bench.scale",
 }
 
 
