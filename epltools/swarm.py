@@ -380,5 +380,21 @@ def command(nodes: tuple[int, ...], kind: str, iface: str, udp_base: str, cycle_
         swarm.close()
 
 
+def main() -> None:
+    """``python -m epltools.swarm``: errors are one line and an exit code, never a traceback."""
+    import sys
+
+    try:
+        command(standalone_mode=False)
+    except click.UsageError as exc:
+        click.echo(f"epltools.swarm: error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:
+        click.echo(f"epltools.swarm: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+    except (KeyboardInterrupt, click.Abort):
+        sys.exit(130)
+
+
 if __name__ == "__main__":
-    command()
+    main()

@@ -508,7 +508,9 @@ def command(counts: tuple[int, ...], cycle_us: int | None, measure_s: float, sea
             raise click.ClickException(f"the raw scale benchmark runs in namespaces: {why} "
                                        "(--transport udp runs without)")
     criteria = Criteria()
-    echo = (lambda s: click.echo(s, err=True)) if as_json else click.echo
+    def echo(line: str) -> None:  # progress on stderr: stdout is the result only
+        click.echo(line, err=True)
+
     with (_kept(keep) if keep else tempfile.TemporaryDirectory(prefix="eplcell-scale-")) as d:
         folder = Path(d)
         results: list[ScaleResult] = []

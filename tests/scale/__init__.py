@@ -1,0 +1,1 @@
+"""The CN swarm (epltools.swarm) and the scale benchmark (epltools.bench.scale)."""
