@@ -7,6 +7,8 @@ the same options (appliances.common.node_cli).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import click
 
 from appliances.common.node_cli import CnOptions, MnOptions, cn_options, mn_options
@@ -16,6 +18,7 @@ from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
 from epl.od import ObjectDictionary
 from epl.profiles import node_profile
+from epl.sdo.client import SdoClient
 from epl.runtime.process import cn_specs_from_od, identity_from_od, run_cn, run_mn
 
 
@@ -31,9 +34,32 @@ def mn_cmd(**kwargs) -> None:
     opts.setup_process()
     od = node_profile("mn").object_dictionary()
     opts = opts.configure(od)
+    n, cycle_ns = len(opts.cns), opts.cycle_us * 1000
+    # 0x1F89/8 MNConfigurationTimeout: all CNs are configured at once through the one
+    # asynchronous slot per cycle, so the last one's configuration ends after some tens of
+    # cycles per CN (docs/BENCHMARKS.md, "Scale"); raised to that, never lowered
+    od.set(0x1F89, 8, max(int(od.get(0x1F89, 8)), CONFIG_CYCLES_PER_CN * n * cycle_ns // 1000))
     device = MnDevice(opts.mn_transport(), cn_specs_from_od(od, opts.cns),
                       MnConfig(cycle_us=opts.cycle_us, boot_times=BootTimes.from_od(od)), od)
+    scale_sdo_timeouts(device.sdo, n, cycle_ns)
     run_mn(device, duration=opts.duration, status_file=opts.status_file, control=opts.control)
+
+
+#: cycles of the asynchronous slot one CN's configuration may take while all are configured
+CONFIG_CYCLES_PER_CN = 32
+
+
+def scale_sdo_timeouts(sdo: SdoClient, n_cns: int, cycle_ns: int) -> None:
+    """The MN's SDO timeouts for `n_cns` CNs configured at once. Each SDO frame of the MN waits
+    in its queue behind one frame per other CN being configured, and the MN's frames alternate
+    with the CNs' answers in the one asynchronous slot per cycle: a frame may leave ~2N cycles
+    after it was queued, while the sequence layer times it from the queueing (50 ms by default,
+    4 tries). So with 30 CNs at 4.5 ms every configuration gave up ("no answer, connection
+    given up"). Raised to 4N cycles per try and 16N cycles per transfer; for the cell's 3 CNs
+    the defaults stay (docs/BENCHMARKS.md, "Scale")."""
+    cfg = sdo.seq_config
+    sdo.seq_config = dataclasses.replace(cfg, timeout_ns=max(cfg.timeout_ns, 4 * n_cns * cycle_ns))
+    sdo.transfer_timeout_ns = max(sdo.transfer_timeout_ns, 16 * n_cns * cycle_ns)
 
 
 def bare_cn_dictionary(node_id: int) -> ObjectDictionary:

@@ -23,9 +23,11 @@ the swarm's side (the MN's first IdentRequest to the moment all N are OPERATIONA
   per cycle, the intercept the fixed cost of a cycle), of the shortest cycle and of the boot
   time, with r²; ``--plot`` draws them.
 
-The MN's status writer (a side thread of the MN) summarises every CN's PReq→PRes ring four
-times a second; its cost per CN is measured in-process (``status_snapshot_us``) because it is
-part of the MN's CPU that grows with N.
+The MN's µs per cycle is split into user and system time (the kernel's part includes the
+veths' and the bridge's delivery of the MN's frames, which a real segment's switch would do);
+and the engine's bookkeeping that grows with N is measured in-process without I/O
+(``bookkeeping_us``: the boot-up's step, the asynchronous scheduler, the status snapshot that
+the MN's status thread takes four times a second).
 """
 from __future__ import annotations
 
@@ -81,6 +83,9 @@ class Run:
     mn_cpu_percent: float = 0.0
     swarm_cpu_percent: float = 0.0
     mn_us_per_cycle: float = 0.0
+    #: of which in the kernel: the MN's sends, and the veths' and bridge's delivery of its
+    #: frames to every port they reach (run in the sender's context), its wake-ups
+    mn_system_us_per_cycle: float = 0.0
     mn_us_per_cn_cycle: float = 0.0
     swarm_us_per_cn_cycle: float = 0.0
     pres_p50_us: float = 0.0
@@ -108,23 +113,24 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
 
-def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of the process and its children (psutil)."""
+def _cpu_s(pid: int) -> tuple[float, float]:
+    """User and system CPU seconds of the process and its children (psutil)."""
     import psutil
 
     try:
         root = psutil.Process(pid)
         procs = [root, *root.children(recursive=True)]
     except psutil.Error:
-        return 0.0
-    total = 0.0
+        return 0.0, 0.0
+    user = system = 0.0
     for p in procs:
         try:
             t = p.cpu_times()
-            total += t.user + t.system
+            user += t.user
+            system += t.system
         except psutil.Error:
             pass
-    return total
+    return user, system
 
 
 def _read_json(path: Path) -> dict:
@@ -139,8 +145,8 @@ class _Sample:
     t: float
     mn: dict
     swarm: dict
-    mn_cpu: float
-    swarm_cpu: float
+    mn_cpu: tuple[float, float]
+    swarm_cpu: tuple[float, float]
 
 
 def _fresh_sample(mn_status: Path, swarm_status: Path, mn_pid: int, swarm_pid: int,
@@ -193,6 +199,7 @@ def _processes(n: int, cycle_us: int, kind: str, rt: bool, folder: Path
             with SwarmSegment(swarm=range(1, n + 1), prefix="eplscale") as seg:
                 sw = seg.popen(1, [*sw_argv, "--transport", "raw"], stdout=sw_log,
                                stderr=subprocess.STDOUT, env=_env())
+                _wait_ready(sw, folder / "swarm.status.json")
                 mn = seg.popen(240, [*mn_argv, "--transport", "raw", "--iface", "epl0"],
                                stdout=mn_log, stderr=subprocess.STDOUT, env=_env())
                 yield mn, sw
@@ -202,6 +209,7 @@ def _processes(n: int, cycle_us: int, kind: str, rt: bool, folder: Path
         procs = [subprocess.Popen([*sw_argv, *udp], stdout=sw_log, stderr=subprocess.STDOUT,
                                   env=_env(), start_new_session=True)]
         try:
+            _wait_ready(procs[0], folder / "swarm.status.json")
             procs.append(subprocess.Popen([*mn_argv, *udp], stdout=mn_log,
                                           stderr=subprocess.STDOUT, env=_env(),
                                           start_new_session=True))
@@ -209,6 +217,14 @@ def _processes(n: int, cycle_us: int, kind: str, rt: bool, folder: Path
         finally:
             for p in procs:
                 _stop(p)
+
+
+def _wait_ready(swarm: subprocess.Popen, status: Path, timeout: float = 60.0) -> None:
+    """Until the swarm writes its status (its ports are open), so the MN's boot is not timed
+    against the swarm's start-up; the MN then finds it whatever happens."""
+    end = time.monotonic() + timeout
+    while not status.exists() and swarm.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
 
 
 def _stop(p: subprocess.Popen) -> None:
@@ -231,8 +247,9 @@ def _stop(p: subprocess.Popen) -> None:
 
 def run_once(n: int, cycle_us: int, *, kind: str = "raw", rt: bool = False,
              window_s: float = 3.0, boot_timeout_s: float | None = None,
-             folder: Path) -> Run:
-    """Boot N CNs at `cycle_us`, then measure a window of `window_s` s (see the module doc)."""
+             stop_on_drop: bool = False, folder: Path) -> Run:
+    """Boot N CNs at `cycle_us`, then measure a window of `window_s` s (see the module doc);
+    ``stop_on_drop``: give up as soon as a CN is dropped while booting (a search probe)."""
     folder.mkdir(parents=True, exist_ok=True)
     for f in ("mn.status.json", "swarm.status.json"):
         (folder / f).unlink(missing_ok=True)
@@ -250,7 +267,7 @@ def run_once(n: int, cycle_us: int, *, kind: str = "raw", rt: bool = False,
                 if p.poll() is not None:
                     run.note = f"the {what} exited ({p.returncode}) while booting"
                     return run
-            if _drops(m) > Criteria.max_drops:
+            if stop_on_drop and _drops(m) > Criteria.max_drops:
                 run.note = "a CN was dropped while booting"
                 run.drops = _drops(m)
                 return run
@@ -275,9 +292,9 @@ def run_once(n: int, cycle_us: int, *, kind: str = "raw", rt: bool = False,
 
 
 def default_boot_timeout(n: int, cycle_us: int) -> float:
-    """Generous: 20 s, plus 200 cycles per CN (the boot's NMT and SDO steps, one
-    asynchronous frame per cycle)."""
-    return 20.0 + 200 * n * cycle_us / 1e6
+    """Generous: 20 s, plus 64 cycles per CN (the boot's IdentRequest, SDO and NMT steps
+    share one asynchronous frame per cycle; twice the bare MN's configuration timeout)."""
+    return 20.0 + 64 * n * cycle_us / 1e6
 
 
 def _measure(run: Run, a: _Sample, b: _Sample) -> None:
@@ -294,11 +311,14 @@ def _measure(run: Run, a: _Sample, b: _Sample) -> None:
     run.preq_stale = (b.swarm.get("totals", {}).get("preq_stale", 0)
                       - a.swarm.get("totals", {}).get("preq_stale", 0))
     dt = max(1e-9, b.t - a.t)
-    mn_cpu, sw_cpu = b.mn_cpu - a.mn_cpu, b.swarm_cpu - a.swarm_cpu
+    mn_sys = b.mn_cpu[1] - a.mn_cpu[1]
+    mn_cpu = mn_sys + b.mn_cpu[0] - a.mn_cpu[0]
+    sw_cpu = sum(b.swarm_cpu) - sum(a.swarm_cpu)
     run.mn_cpu_percent = round(100 * mn_cpu / dt, 1)
     run.swarm_cpu_percent = round(100 * sw_cpu / dt, 1)
     if run.cycles:
         run.mn_us_per_cycle = round(mn_cpu * 1e6 / run.cycles, 2)
+        run.mn_system_us_per_cycle = round(mn_sys * 1e6 / run.cycles, 2)
         run.mn_us_per_cn_cycle = round(run.mn_us_per_cycle / run.n, 2)
         run.swarm_us_per_cn_cycle = round(sw_cpu * 1e6 / run.cycles / run.n, 2)
     lat = [v["pres_latency_us"] for v in cns_b.values() if v.get("pres_received")]
@@ -321,7 +341,7 @@ def shortest_cycle(n: int, *, kind: str, rt: bool, probe_s: float, resolution_us
     probes: list[Run] = []
 
     def probe(cycle: int) -> bool:
-        r = run_once(n, cycle, kind=kind, rt=rt, window_s=probe_s,
+        r = run_once(n, cycle, kind=kind, rt=rt, window_s=probe_s, stop_on_drop=True,
                      folder=folder / f"n{n}-c{cycle}")
         probes.append(r)
         ok = r.holds(criteria)
@@ -366,25 +386,46 @@ def fit_line(xs: list[float], ys: list[float]) -> dict[str, float] | None:
             "r2": round(r2, 4)}
 
 
-def status_snapshot_us(n: int, repeat: int = 3) -> float:
-    """The CPU time (µs, this thread) one status-file snapshot of an MN with N CNs costs: the
-    MN's status thread takes one four times a second, holding the GIL the cycle needs."""
+def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
+    """What the MN engine's per-cycle bookkeeping costs with N CNs, all OPERATIONAL, without
+    any I/O (CPU µs of this thread, in this process, over an in-memory transport): the boot-up's
+    step (once per cycle, every CN), the choice of the cycle's asynchronous service (once per
+    cycle) and one status-file snapshot (the MN's status thread takes four a second, holding
+    the GIL the cycle needs). The rest of the MN's µs per CN per cycle is its I/O: a PReq sent,
+    a wait for the PRes, the PRes read."""
+    from epl.boot import CnBoot, Step
+    from epl.constants import NMTState
     from epl.dll.mn import CnSpec, ManagingNode
     from epl.runtime.status import mn_snapshot
     from epl.transport.memory import MemoryHub
 
+    def cpu_us(fn, repeat: int) -> float:
+        best = math.inf
+        for _ in range(3):
+            t0 = time.thread_time_ns()
+            for _ in range(repeat):
+                fn()
+            best = min(best, (time.thread_time_ns() - t0) / repeat)
+        return round(best / 1e3, 2)
+
     with MemoryHub() as hub:
         mn = ManagingNode(hub.attach(240), [CnSpec(i) for i in range(1, n + 1)])
+        for node, view in mn.cns.items():
+            view.boot, view.state = CnBoot.OPERATIONAL, NMTState.OPERATIONAL
+            mn.boot.cn[node].step = Step.OPERATIONAL
+            mn.boot.cn[node].reached = 4
         for ring in mn.pres_latency_ns.values():
             for v in range(4096):
                 ring.append(40_000 + v)
-        best = math.inf
-        for _ in range(repeat):
-            t0 = time.thread_time_ns()
-            json.dumps(mn_snapshot(mn))
-            best = min(best, time.thread_time_ns() - t0)
+        for _ in range(10):  # the MN's own NMT steps to OPERATIONAL
+            mn.boot.step()
+        out = {"boot_step_us": cpu_us(mn.boot.step, cycles),
+               # the engine's own scheduler (a private method: what each SoA is made of)
+               "schedule_us": cpu_us(mn._schedule, cycles),
+               "status_snapshot_us": cpu_us(lambda: json.dumps(mn_snapshot(mn)), 3)}
         mn.t.close()
-    return round(best / 1e3, 1)
+    out["per_cycle_per_cn_us"] = round((out["boot_step_us"] + out["schedule_us"]) / n, 3)
+    return out
 
 
 def growth(results: list[ScaleResult]) -> dict[str, Any]:
@@ -530,7 +571,7 @@ def command(counts: tuple[int, ...], cycle_us: int | None, measure_s: float, sea
         out = {"transport": kind, "rt": rt, "machine": f"{os.cpu_count()} CPUs",
                "criteria": asdict(criteria), "measure_s": measure_s, "probe_s": probe_s,
                "results": [asdict(r) for r in results], "growth": growth(results),
-               "status_snapshot_us": {n: status_snapshot_us(n) for n in counts}}
+               "bookkeeping_us": {n: bookkeeping_us(n) for n in counts}}
         if keep:
             out["run_dir"] = str(folder)
     if plot_path:
@@ -551,14 +592,15 @@ def _print(out: dict[str, Any]) -> None:
     click.echo(f"MN with N CNs, {out['transport']}{' --rt' if out['rt'] else ''}; "
                f"holds = 0 drops and ≤ {out['criteria']['max_skipped_fraction']:.0%} skipped")
     click.echo(f"{'N':>4} {'cycle':>6} {'boot s':>7} {'skip %':>6} {'drops':>5} "
-               f"{'MN µs/cyc':>9} {'µs/CN/cyc':>9} {'swarm µs/CN':>11} {'PRes p50':>8} "
-               f"{'p99':>7} {'MN %':>5} {'swarm %':>7} {'shortest':>8}")
+               f"{'MN µs/cyc':>9} {'of it sys':>9} {'µs/CN/cyc':>9} {'swarm µs/CN':>11} "
+               f"{'PRes p50':>8} {'p99':>7} {'MN %':>5} {'swarm %':>7} {'shortest':>8}")
     for r in out["results"]:
         c = r["cost"]
         boot = f"{c['boot_s']:.2f}" if c["boot_s"] is not None else "-"
         short = r["shortest_cycle_us"] if r["shortest_cycle_us"] else "-"
         click.echo(f"{r['n']:>4} {c['cycle_us']:>6} {boot:>7} {100 * c['skipped_fraction']:>6.2f} "
-                   f"{c['drops']:>5} {c['mn_us_per_cycle']:>9.1f} {c['mn_us_per_cn_cycle']:>9.2f} "
+                   f"{c['drops']:>5} {c['mn_us_per_cycle']:>9.1f} "
+                   f"{c['mn_system_us_per_cycle']:>9.1f} {c['mn_us_per_cn_cycle']:>9.2f} "
                    f"{c['swarm_us_per_cn_cycle']:>11.2f} {c['pres_p50_us']:>8.1f} "
                    f"{c['pres_p99_us']:>7.1f} {c['mn_cpu_percent']:>5.1f} "
                    f"{c['swarm_cpu_percent']:>7.1f} {short:>8}")
@@ -572,6 +614,8 @@ def _print(out: dict[str, Any]) -> None:
         if f:
             click.echo(f"{what}: {f['constant']:g} {unit} + {f['slope']:g} {unit} per CN "
                        f"(r² {f['r2']:.3f})")
-    snap = out["status_snapshot_us"]
-    click.echo("MN status snapshot, CPU (4 a second, side thread): "
-               + ", ".join(f"N={n} {us:g} µs" for n, us in snap.items()))
+    click.echo("MN bookkeeping without I/O, CPU µs (boot step + schedule per cycle; "
+               "status snapshot, 4 a second):")
+    for n, b in out["bookkeeping_us"].items():
+        click.echo(f"  N={n}: {b['boot_step_us']:g} + {b['schedule_us']:g} per cycle "
+                   f"({b['per_cycle_per_cn_us']:g} per CN); snapshot {b['status_snapshot_us']:g}")

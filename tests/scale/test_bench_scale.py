@@ -85,11 +85,15 @@ def _check_result(out: dict, counts: list[int], cycle_us: int) -> None:
     for r in out["results"]:
         c = r["cost"]
         assert c["cycle_us"] == cycle_us and c["booted"], c
-        assert c["cycles"] > 0 and c["mn_us_per_cycle"] > 0 and c["mn_cpu_percent"] > 0
-        assert c["swarm_cpu_percent"] > 0 and c["pres_p50_us"] > 0
+        # CPU times come in clock ticks (10 ms): a 1 s window of a tiny swarm may show none
+        assert c["cycles"] > 0 and c["mn_us_per_cycle"] > 0 and c["pres_p50_us"] > 0
+        assert c["mn_us_per_cycle"] >= c["mn_system_us_per_cycle"] >= 0
+        assert c["swarm_cpu_percent"] >= 0
         assert c["boot_s"] is not None and c["boot_s"] > 0
         assert r["shortest_cycle_us"] is None and r["probes"] == []  # --no-search
-    assert set(out["status_snapshot_us"]) == {str(n) for n in counts}
+    book = out["bookkeeping_us"]
+    assert set(book) == {str(n) for n in counts}
+    assert all(b["boot_step_us"] > 0 and b["status_snapshot_us"] > 0 for b in book.values())
     assert out["criteria"] == {"max_drops": 0, "max_skipped_fraction": 0.01}
 
 
@@ -118,4 +122,4 @@ def test_short_run_over_udp_prints_its_table() -> None:
     assert r.returncode == 0, r.stderr[-3000:]
     table = r.stdout.splitlines()
     assert table[0].startswith("MN with N CNs, udp") and table[2].split()[:2] == ["2", "5000"]
-    assert "MN status snapshot" in table[-1]
+    assert table[-2].startswith("MN bookkeeping without I/O") and "N=2:" in table[-1]
