@@ -183,13 +183,14 @@ def _drops(mn: dict) -> int:
 
 
 @contextmanager
-def _processes(n: int, cycle_us: int, kind: str, rt: bool, folder: Path
-               ) -> Iterator[tuple[Any, Any]]:
+def _processes(n: int, cycle_us: int, kind: str, rt: bool, folder: Path,
+               pres_timeout_us: int | None = None) -> Iterator[tuple[Any, Any]]:
     """The MN and the swarm of nodes 1..N running (raw: in a fresh SwarmSegment)."""
     nodes = ",".join(str(i) for i in range(1, n + 1))
     common = ["--cycle-us", str(cycle_us), "--log-level", "warning", *(["--rt"] if rt else [])]
     mn_argv = [sys.executable, "-m", "epltools.bare_node", "mn", "--cns", nodes,
-               "--status-file", str(folder / "mn.status.json"), *common]
+               "--status-file", str(folder / "mn.status.json"), *common,
+               *(["--pres-timeout-us", str(pres_timeout_us)] if pres_timeout_us else [])]
     sw_argv = [sys.executable, "-m", "epltools.swarm", "--nodes", nodes,
                "--status-file", str(folder / "swarm.status.json"), *common]
     with open(folder / "mn.log", "ab") as mn_log, open(folder / "swarm.log", "ab") as sw_log:
@@ -247,7 +248,8 @@ def _stop(p: subprocess.Popen) -> None:
 
 def run_once(n: int, cycle_us: int, *, kind: str = "raw", rt: bool = False,
              window_s: float = 3.0, boot_timeout_s: float | None = None,
-             stop_on_drop: bool = False, folder: Path) -> Run:
+             stop_on_drop: bool = False, pres_timeout_us: int | None = None,
+             folder: Path) -> Run:
     """Boot N CNs at `cycle_us`, then measure a window of `window_s` s (see the module doc);
     ``stop_on_drop``: give up as soon as a CN is dropped while booting (a search probe)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -257,7 +259,7 @@ def run_once(n: int, cycle_us: int, *, kind: str = "raw", rt: bool = False,
     if boot_timeout_s is None:
         boot_timeout_s = default_boot_timeout(n, cycle_us)
     mn_status, sw_status = folder / "mn.status.json", folder / "swarm.status.json"
-    with _processes(n, cycle_us, kind, rt, folder) as (mn, sw):
+    with _processes(n, cycle_us, kind, rt, folder, pres_timeout_us) as (mn, sw):
         end = time.monotonic() + boot_timeout_s
         while True:
             m, s = _read_json(mn_status), _read_json(sw_status)
@@ -336,13 +338,14 @@ def _round_up(us: float, step: int = 50) -> int:
 
 def shortest_cycle(n: int, *, kind: str, rt: bool, probe_s: float, resolution_us: int,
                    criteria: Criteria, folder: Path, echo=lambda s: None,
-                   max_cycle_us: int = MAX_CYCLE_US) -> tuple[int | None, list[Run]]:
+                   max_cycle_us: int = MAX_CYCLE_US, pres_timeout_us: int | None = None
+                   ) -> tuple[int | None, list[Run]]:
     """The shortest cycle that holds for N CNs, and every probe made (see the module doc)."""
     probes: list[Run] = []
 
     def probe(cycle: int) -> bool:
         r = run_once(n, cycle, kind=kind, rt=rt, window_s=probe_s, stop_on_drop=True,
-                     folder=folder / f"n{n}-c{cycle}")
+                     pres_timeout_us=pres_timeout_us, folder=folder / f"n{n}-c{cycle}")
         probes.append(r)
         ok = r.holds(criteria)
         echo(f"  N={n} {cycle} µs: {'holds' if ok else 'fails'} "
@@ -532,14 +535,17 @@ def _plot_path(ctx: click.Context, param: click.Parameter, value: str | None) ->
 @click.option("--transport", "kind", type=click.Choice(["raw", "udp"]), default="raw",
               show_default=True)
 @click.option("--rt", is_flag=True, help="the MN and the swarm with --rt")
+@click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None,
+              help="the MN's PRes timeout for every CN (default: its 0x1F92, 400 µs)")
 @click.option("--json", "as_json", is_flag=True)
 @click.option("--plot", "plot_path", default=None, callback=_plot_path,
               help="draw the growth into this .png/.svg/.pdf")
 @click.option("--keep", type=click.Path(file_okay=False), default=None,
               help="keep the runs' logs and status files here")
 def command(counts: tuple[int, ...], cycle_us: int | None, measure_s: float, search: bool,
-            probe_s: float, resolution_us: int, kind: str, rt: bool, as_json: bool,
-            plot_path: str | None, keep: str | None) -> None:
+            probe_s: float, resolution_us: int, kind: str, rt: bool,
+            pres_timeout_us: int | None, as_json: bool, plot_path: str | None,
+            keep: str | None) -> None:
     """The MN with 3, 10, 30, 100 ... CNs: cost per CN per cycle, shortest cycle, boot time."""
     if kind == "raw":
         from epltools.netns import netns_unavailable_reason
@@ -559,16 +565,18 @@ def command(counts: tuple[int, ...], cycle_us: int | None, measure_s: float, sea
             cyc = cycle_us or max(1000, _round_up(n * COST_US_PER_CN, 500))
             echo(f"N={n}: cost at {cyc} µs, {measure_s:g} s")
             cost = run_once(n, cyc, kind=kind, rt=rt, window_s=measure_s,
-                            folder=folder / f"n{n}-cost")
+                            pres_timeout_us=pres_timeout_us, folder=folder / f"n{n}-cost")
             if cost.note:
                 echo(f"  {cost.note}")
             res = ScaleResult(n, cost)
             if search:
                 res.shortest_cycle_us, res.probes = shortest_cycle(
                     n, kind=kind, rt=rt, probe_s=probe_s, resolution_us=resolution_us,
-                    criteria=criteria, folder=folder, echo=echo)
+                    criteria=criteria, folder=folder, echo=echo,
+                    pres_timeout_us=pres_timeout_us)
             results.append(res)
         out = {"transport": kind, "rt": rt, "machine": f"{os.cpu_count()} CPUs",
+               "pres_timeout_us": pres_timeout_us,
                "criteria": asdict(criteria), "measure_s": measure_s, "probe_s": probe_s,
                "results": [asdict(r) for r in results], "growth": growth(results),
                "bookkeeping_us": {n: bookkeeping_us(n) for n in counts}}

@@ -31,6 +31,7 @@ def _bench(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     (["--plot", "/no/such/folder/s.png"], "does not exist"),
     (["--plot", "scale.txt"], ".png"),
     (["--measure-s", "0"], "--measure-s"),
+    (["--pres-timeout-us", "10"], "--pres-timeout-us"),
 ])
 def test_bad_arguments_are_one_line(args: list[str], what: str) -> None:
     r = _bench(*args, timeout=60)
