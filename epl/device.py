@@ -152,6 +152,7 @@ class MnDevice:
         self.app = app
         self.sdo = SdoClient(NODE_MN, self._queue_asnd)
         hooks = MnHooks(configure=self._configure, on_asnd=self.sdo.handle,
+                        on_asnd_sent=self.sdo.left,
                         after_slot=(self._after_slot,), on_cycle=(self._on_cycle,),
                         on_cn_event=(self._on_cn_event,))
         self.mn = mn = ManagingNode(transport, cns, config, hooks=hooks)

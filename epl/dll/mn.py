@@ -110,6 +110,9 @@ class MnHooks:
     on_cycle: tuple[Callable[["ManagingNode"], None], ...] = ()
     #: a CN identified, operational or lost: (node ID, what)
     on_cn_event: tuple[Callable[[int, str], None], ...] = ()
+    #: one of the MN's own ASnd frames has just left (its queue holds them until an SoA
+    #: gives the MN the slot): the SDO client's timers run from here
+    on_asnd_sent: Callable[[fr.Frame], None] | None = None
 
 
 @dataclass
@@ -321,6 +324,8 @@ class ManagingNode:
             frame = self.asnd_queue.popleft()
             self.t.send(fr.encode(frame), Group.ASND)  # C_DLL_MULTICAST_ASND
             self.boot.sent(frame)
+            if self.hooks.on_asnd_sent is not None and isinstance(frame, fr.Sdo):
+                self.hooks.on_asnd_sent(frame)
             return
         if svc == RequestedServiceId.NO_SERVICE:
             self._drain(0.0)
@@ -352,18 +357,23 @@ class ManagingNode:
                 self._own_slot_last = True
                 return RequestedServiceId.UNSPECIFIED_INVITE, self.node_id
         self._own_slot_last = False
-        for node in list(self._sdo_invites):
-            self._sdo_invites[node] -= 1
-            if self._sdo_invites[node] <= 0:
-                del self._sdo_invites[node]
-        # CNs that signalled a pending frame (RS) or have an SDO answer due
-        if self._sdo_invites or self._any_rs():
+        # CNs that signalled a pending frame (RS) or have an SDO answer due; an SDO answer's
+        # invitations are counted down as they are given (counted on every SoA instead, they
+        # ran out before the CN's turn came when many CNs waited: 20 and more)
+        invites = self._sdo_invites
+        if invites or self._any_rs():
             for _ in range(len(self._invite_rr)):
                 node = self._invite_rr[0]
                 self._invite_rr.rotate(-1)
                 v = self.cns[node]
-                if v.boot != CnBoot.UNIDENTIFIED and (v.rs > 0 or node in self._sdo_invites):
+                if v.boot != CnBoot.UNIDENTIFIED and (v.rs > 0 or node in invites):
                     v.rs = 0
+                    left = invites.get(node)
+                    if left is not None:
+                        if left <= 1:
+                            del invites[node]
+                        else:
+                            invites[node] = left - 1
                     return RequestedServiceId.UNSPECIFIED_INVITE, node
         due = self.boot.status_request(self.counters.cycles)  # error signalling (epl.boot)
         if due is not None:

@@ -40,6 +40,10 @@ class SampleRing:
         v = self.values()
         if v.size == 0:
             return {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
-        p50, p99 = np.percentile(v, (50, 99))
-        return {"p50": float(p50) * scale, "p99": float(p99) * scale,
-                "max": float(v.max()) * scale, "mean": float(v.mean()) * scale}
+        # order statistics by partition (O(n)), not percentile's sort: the status thread
+        # summarises every CN's ring four times a second and holds the GIL the cycle needs
+        n = v.size
+        i50, i99 = (n - 1) // 2, min(n - 1, (99 * n) // 100)
+        part = np.partition(v, (i50, i99, n - 1))
+        return {"p50": float(part[i50]) * scale, "p99": float(part[i99]) * scale,
+                "max": float(part[n - 1]) * scale, "mean": float(v.mean()) * scale}

@@ -233,6 +233,13 @@ class SdoClient:
                 c = self._connection(frame.src)  # answers a stray frame with a close
             c.seq.receive(frame, now)
 
+    def left(self, frame: Sdo) -> None:
+        """``frame`` (one of ours) has just been sent: its connection's timer runs from now."""
+        with self._lock:
+            c = self._connections.get(frame.dst)
+            if c is not None:
+                c.seq.left(self._time.now())
+
     def tick(self, now_ns: int | None = None) -> None:
         """Drive retransmissions and timeouts; call every cycle (or every few ms)."""
         with self._lock:

@@ -319,6 +319,15 @@ class SequenceLayer:
     def _arm(self, now: int) -> None:
         self._deadline = now + self.config.timeout_ns
 
+    def left(self, now: int) -> None:
+        """A frame of this connection has just left the node (a transport that queues frames
+        for a slot, as the MN's asynchronous phase does, says so): the acknowledgement timer
+        runs from now, not from when the frame was queued. With many CNs configured at once,
+        a frame waits behind the others' for one SoA each; timed from the queue it expired
+        before it was ever sent."""
+        if self._deadline is not None:
+            self._deadline = now + self.config.timeout_ns
+
     def _disarm(self) -> None:
         self._deadline = None
         self._retry = 0
