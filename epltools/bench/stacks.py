@@ -53,33 +53,39 @@ def _figures(pcap: Path, cycle_us: int) -> dict:
 
 
 def run_stack(which: str, cycle_us: int, seconds: float, work: Path, opl_bin: Path | None,
-              rt: bool) -> dict:
-    """One stack on a fresh segment: its figures as a dict."""
+              rt: bool, tree: Path | None = None) -> dict:
+    """One stack on a fresh segment: its figures as a dict. ``tree``: an eplcell checkout to
+    run instead of this one (an earlier version, for a before/after in the same run)."""
     from eplcell.cell import CaptureThread
     from epltools.interop import _oplk
     from epltools.netns import NODE_IFNAME, Segment
 
     work.mkdir(parents=True, exist_ok=True)
     pcap = work / f"{which}.pcap"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    root = tree or Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    # a checkout from before epltools ran its bare nodes as `python -m epl.node`
+    bare = "epltools.bare_node" if (root / "epltools" / "bare_node.py").exists() else "epl.node"
     pids: dict[str, int] = {}
     procs = []
     with Segment((240, *NODES), prefix="eplstk") as seg:
         cap = CaptureThread(seg.capture(), str(pcap))
         cap.start()
-        if which == "eplcell":
+        if which != "openpowerlink":
             common = ["--transport", "raw", "--iface", NODE_IFNAME, "--cycle-us", str(cycle_us),
                       "--duration", str(seconds + 3)] + (["--rt"] if rt else [])
-            py = [sys.executable, "-m", "epltools.bare_node"]
+            py = [sys.executable, "-m", bare]
             for n in NODES:
                 p = seg.popen(n, [*py, "cn", "--node-id", str(n), *common], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              cwd=str(root), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
                 procs.append(p)
                 pids[f"cn{n}"] = p.pid
             time.sleep(1.0)
             p = seg.popen(240, [*py, "mn", "--cns", ",".join(map(str, NODES)), "--status-file",
                                 str(work / "mn.status.json"), *common], env=env,
-                          stdout=(work / "mn.log").open("w"), stderr=subprocess.STDOUT)
+                          cwd=str(root), stdout=(work / "mn.log").open("w"),
+                          stderr=subprocess.STDOUT)
             procs.append(p)
             pids["mn"] = p.pid
         else:
@@ -110,7 +116,7 @@ def run_stack(which: str, cycle_us: int, seconds: float, work: Path, opl_bin: Pa
            "cpu_percent": {k: round(100 * (c1[k] - c0[k]) / (t1 - t0), 1) for k in pids},
            "frames": cap.frames, **_figures(pcap, cycle_us), "capture": str(pcap),
            "load_average": round(os.getloadavg()[0], 2)}
-    if which == "eplcell":
+    if which != "openpowerlink":
         try:
             mn = json.loads((work / "mn.status.json").read_text())
             out["cn_drops"] = {n: v["lost"] for n, v in mn["cns"].items()}
@@ -143,11 +149,13 @@ def _opl_cdc(src: Path, cycle_us: int, dst: Path) -> None:
               help="openPOWERLINK's bin/linux/x86_64 (demo_mn_console/, demo_cn_console/)")
 @click.option("--rt/--no-rt", default=True, show_default=True,
               help="our nodes with SCHED_FIFO (openPOWERLINK's demos set their own priority)")
+@click.option("--baseline", type=click.Path(file_okay=False, exists=True), default=None,
+              help="also run the bare nodes of this eplcell checkout (an earlier version)")
 @click.option("--json", "as_json", is_flag=True)
 @click.option("--keep", type=click.Path(file_okay=False), default=None,
               help="keep the captures and logs here")
-def command(cycle_us: int, seconds: float, opl_bin: str | None, rt: bool, as_json: bool,
-            keep: str | None) -> None:
+def command(cycle_us: int, seconds: float, opl_bin: str | None, rt: bool,
+            baseline: str | None, as_json: bool, keep: str | None) -> None:
     """Our bare MN + 3 CNs, then openPOWERLINK's, on the same segment set-up: CPU, PRes, jitter."""
     from eplcell.cell import can_use_netns
 
@@ -155,7 +163,11 @@ def command(cycle_us: int, seconds: float, opl_bin: str | None, rt: bool, as_jso
     if why:
         raise click.ClickException(f"the stacks benchmark runs in namespaces: {why}")
     work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="eplcell-stacks-"))
-    rows = [run_stack("eplcell", cycle_us, seconds, work / "eplcell", None, rt)]
+    rows = []
+    if baseline:
+        rows.append(run_stack("baseline", cycle_us, seconds, work / "baseline", None, rt,
+                              Path(baseline).resolve()))
+    rows.append(run_stack("eplcell", cycle_us, seconds, work / "eplcell", None, rt))
     if opl_bin:
         rows.append(run_stack("openpowerlink", cycle_us, seconds, work / "openpowerlink",
                               Path(opl_bin), rt))
