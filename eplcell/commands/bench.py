@@ -13,6 +13,7 @@ from eplcell.cli import LazyGroup
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
     "stacks": "epltools.bench.stacks",
+    "cycle": "epltools.bench.cycle",
     "segment": "eplcell.bench_segment",
     "live": "eplcell.bench_live",
     "plant": "epltools.bench.plant",
