@@ -22,15 +22,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from epl.clock import mono_ns, now_ns
-from epl.transport.base import (
-    ALL_GROUPS,
-    MAX_FRAME,
-    MIN_FRAME,
-    Destination,
-    Group,
-    Received,
-    Transport,
-)
+from epl.transport.base import (ALL_GROUPS, MAX_FRAME, MIN_FRAME, Destination, Group,
+    Received, Transport)
 
 
 class FaultAction(enum.Enum):

@@ -26,17 +26,8 @@ import socket
 from collections.abc import Iterable, Mapping
 
 from epl.constants import NODE_CAMERA, NODE_DRIVE, NODE_IO, NODE_MN, UDP_PORT_EPL
-from epl.transport.base import (
-    ALL_GROUPS,
-    MAX_FRAME,
-    MIN_FRAME,
-    Destination,
-    Group,
-    Received,
-    Transport,
-    TxFrame,
-    check_node_id,
-)
+from epl.transport.base import (ALL_GROUPS, MAX_FRAME, MIN_FRAME, Destination, Group,
+    Received, Transport, TxFrame, check_node_id)
 from epl.transport.raw import (
     ANC_SIZE,
     DEFAULT_RCVBUF,

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 
 import click
 
@@ -11,10 +10,9 @@ from typing import Mapping
 
 from appliances.cn_camera.ldsi import LDSI_LIMITS, LdsiParams
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
+from eplcell.progress import progress_bar
 
 _TIME_UNITS = {"us": 1, "ms": 1000, "s": 1_000_000}
-#: inputs at least this large get a progress bar (on stderr)
-PROGRESS_BYTES = 8 << 20
 
 
 def parse_setting(text: str) -> tuple[str, int]:
@@ -91,7 +89,6 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
             as_json: bool) -> None:
     """Filter an event recording (AEDAT 4, AEDAT 2.0 / 3.1 .aedat, .npy, .npz or CSV
     t,x,y,p) with LDSI."""
-    import os
 
     from appliances.cn_camera.offline import filter_recording
     from appliances.cn_camera.recordings import RecordingError, format_of
@@ -103,26 +100,12 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
     except RecordingError as exc:
         raise click.BadParameter(str(exc), param_hint="-o/--output") from None
 
-    bar = None
-    show_bar = os.path.getsize(input_path) >= PROGRESS_BYTES
-
-    def progress(advance: int, total: int) -> None:
-        nonlocal bar
-        if not show_bar:
-            return
-        if bar is None:
-            bar = click.progressbar(length=total, label="filtering", file=sys.stderr)
-            bar.__enter__()
-        bar.update(advance)
-
-    try:
-        report = filter_recording(input_path, output_path, params, width, height,
-                                  split_polarity, progress)
-    except RecordingError as exc:
-        raise click.ClickException(str(exc)) from None
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+    with progress_bar(input_path, "filtering") as progress:
+        try:
+            report = filter_recording(input_path, output_path, params, width, height,
+                                      split_polarity, progress)
+        except RecordingError as exc:
+            raise click.ClickException(str(exc)) from None
 
     if as_json:
         click.echo(json.dumps({"preset": preset, "presets_for": table_name,

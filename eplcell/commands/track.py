@@ -8,13 +8,13 @@ the two tracks' agreement and how much of the time each has a fresh position.
 from __future__ import annotations
 
 import json
-import sys
 
 import click
 
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
 from appliances.cn_camera.tracker import TRACKER_LIMITS, TrackerParams
-from eplcell.commands.ldsi import PROGRESS_BYTES, build_params, preset_table, presets_option
+from eplcell.commands.ldsi import build_params, preset_table, presets_option
+from eplcell.progress import progress_bar
 
 
 @click.command("track")
@@ -53,7 +53,6 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
             ball_radius: float | None, hot_learn_ms: int, width: int | None, height: int | None,
             presets_for: str, as_json: bool) -> None:
     """Track the object of an event recording (AEDAT 4 / 3.1 / 2.0, .npy, .npz, CSV)."""
-    import os
 
     from appliances.cn_camera.offline import plot_track, track_recording, write_track_csv
     from appliances.cn_camera.recordings import RecordingError
@@ -71,40 +70,26 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
     if centroid is not None:
         changes["centroid"] = centroid
     tp = node.replace(**changes)
-    show_bar = os.path.getsize(input_path) >= PROGRESS_BYTES
-    bar = None
+    with progress_bar(input_path, "tracking") as progress:
+        try:
+            if ball_radius is None:  # the node's ball on the node's sensor, else no circle
+                from appliances.cn_camera.recordings import open_events
 
-    def progress(advance: int, total: int) -> None:
-        nonlocal bar
-        if not show_bar:
-            return
-        if bar is None:
-            bar = click.progressbar(length=total, label="tracking", file=sys.stderr)
-            bar.__enter__()
-        bar.update(advance)
-
-    try:
-        if ball_radius is None:  # the node's ball on the node's sensor, else no circle
-            from appliances.cn_camera.recordings import open_events
-
-            r = open_events(input_path)
-            w, h = r.width or width or 128, r.height or height or 128
-            ball16 = node.ball_radius16 if (w, h) == (128, 128) else 0
-        else:
-            ball16 = round(ball_radius * 16)
-        tp = tp.replace(ball_radius16=ball16)
-        report, track, track_raw = track_recording(input_path, params, tp, width=width,
-                                                   height=height, hot_learn_ms=hot_learn_ms,
-                                                   progress=progress)
-        sub = tp.mode == 1 or tp.centroid > 0
-        write_track_csv(output_path, track, sub)
-        if plot_path:
-            plot_track(plot_path, report, track, track_raw, sub)
-    except RecordingError as exc:
-        raise click.ClickException(str(exc)) from None
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+                r = open_events(input_path)
+                w, h = r.width or width or 128, r.height or height or 128
+                ball16 = node.ball_radius16 if (w, h) == (128, 128) else 0
+            else:
+                ball16 = round(ball_radius * 16)
+            tp = tp.replace(ball_radius16=ball16)
+            report, track, track_raw = track_recording(input_path, params, tp, width=width,
+                                                       height=height, hot_learn_ms=hot_learn_ms,
+                                                       progress=progress)
+            sub = tp.mode == 1 or tp.centroid > 0
+            write_track_csv(output_path, track, sub)
+            if plot_path:
+                plot_track(plot_path, report, track, track_raw, sub)
+        except RecordingError as exc:
+            raise click.ClickException(str(exc)) from None
     if as_json:
         click.echo(json.dumps({"preset": preset, "presets_for": table_name,
                                **report.as_dict()}, indent=2))

@@ -162,9 +162,9 @@ def test_cli_sensor_size_conflicts_with_file(tmp_path, scene_events):
 
 
 def test_large_input_streams_in_chunks_with_progress(tmp_path, scene_events, monkeypatch):
-    import eplcell.commands.ldsi as cmd
+    import eplcell.progress as progress
 
-    monkeypatch.setattr(cmd, "PROGRESS_BYTES", 0)  # show the bar for this small file
+    monkeypatch.setattr(progress, "PROGRESS_BYTES", 0)  # show the bar for this small file
     many = np.concatenate([scene_events] * 3)
     many["t"] = np.arange(len(many)) * 5
     np.save(tmp_path / "in.npy", many)
