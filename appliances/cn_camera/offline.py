@@ -1,4 +1,4 @@
-"""Filter a recorded event file with LDSI and measure the data reduction (CELL.md §8).
+"""Filter a recorded event file with LDSI and measure the data reduction (docs/DESIGN.md, "Tools").
 
 Streams the input chunk by chunk through one Ldsi object (state carries across chunks, exactly
 as in the CN), collects the Player events, and writes them in the output's format. The user-facing
