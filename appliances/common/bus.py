@@ -271,7 +271,12 @@ def client_session(connect: Sequence[str] = (PLANT_ENDPOINT,), listen: Sequence[
 # --- publisher / subscriber ----------------------------------------------------------------------
 
 class BusPublisher:
-    """Publishes one key with its schema; owns the sequence number and the epoch."""
+    """Publishes one key with its schema; owns the sequence number and the epoch.
+
+    ``matching`` says whether any subscriber matches the key right now (zenoh's matching
+    status, kept up to date by a matching listener), so a producer can skip building a stream
+    nobody reads. ``put`` itself always sends.
+    """
 
     def __init__(self, session: object, key: str, *, express: bool = False) -> None:
         import zenoh
@@ -282,6 +287,21 @@ class BusPublisher:
         self.epoch = int.from_bytes(os.urandom(4), "little")
         self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                               express=express)
+        self._matching: bool | None = None  # None: not tracked yet
+        self._listener: object | None = None
+
+    @property
+    def matching(self) -> bool:
+        """True while at least one subscriber matches this key (tracked from the first read on:
+        a listener updates it on zenoh's thread, reading it costs an attribute lookup)."""
+        if self._matching is None:
+            self._listener = self._pub.declare_matching_listener(self._on_matching)
+            if self._matching is None:  # the listener may have reported already
+                self._matching = bool(self._pub.matching_status.matching)
+        return self._matching
+
+    def _on_matching(self, status: object) -> None:
+        self._matching = bool(status.matching)
 
     def put(self, arrays: Mapping[str, np.ndarray] | Sequence[np.ndarray],
             t_data_ns: int | None = None) -> int:
@@ -291,8 +311,90 @@ class BusPublisher:
         self.seq += 1
         return seq
 
+    def buffer(self, *shapes: tuple[int, ...]) -> PayloadBuffer:
+        """A preallocated payload of this key for arrays of at most these shapes."""
+        return PayloadBuffer(self.schema, shapes)
+
+    def put_buffer(self, buf: PayloadBuffer, count: int | None = None,
+                   t_data_ns: int | None = None) -> int:
+        """Send what a producer wrote into ``buf`` (the first ``count`` records of a one-array
+        schema, all of it by default); the same bytes as :meth:`put` of those arrays."""
+        seq = self.seq
+        self._pub.put(buf.finish(count, seq=seq, epoch=self.epoch, t_data_ns=t_data_ns))
+        self.seq += 1
+        return seq
+
     def close(self) -> None:
+        if self._listener is not None:
+            self._listener.undeclare()
         self._pub.undeclare()
+
+
+class PayloadBuffer:
+    """One message of a schema laid out in a preallocated bytearray: ``arrays`` are NumPy views
+    at their place in the payload, so a producer (a numba kernel, a renderer) writes its data
+    where it is sent from; :meth:`finish` packs the header in place. zenoh copies a payload once
+    when it is put, so a full buffer goes out with that one copy and no encode.
+
+    Shapes are the capacity; only the first array of a one-array schema may be sent shorter
+    (``count`` records, as events are), the others go out as allocated.
+    """
+
+    def __init__(self, schema: Schema, shapes: Sequence[tuple[int, ...]]) -> None:
+        if len(shapes) != len(schema.arrays):
+            raise ValueError(f"{schema.key}: expected {len(schema.arrays)} shapes, got {len(shapes)}")
+        self.schema = schema
+        dims: list[int] = []
+        for spec, shape in zip(schema.arrays, shapes):
+            if len(shape) != spec.ndim:
+                raise ValueError(f"{schema.key}.{spec.name}: ndim {len(shape)}, schema says {spec.ndim}")
+            dims.extend(int(d) for d in shape)
+        self._dims = dims
+        self._data_off = HEADER_SIZE + 4 * len(dims)
+        sizes = [int(np.prod(shape, dtype=np.int64)) * spec.dtype.itemsize
+                 for spec, shape in zip(schema.arrays, shapes)]
+        self.raw = bytearray(self._data_off + sum(sizes))
+        self._view = memoryview(self.raw)
+        self.arrays: list[np.ndarray] = []
+        off = self._data_off
+        for spec, shape, size in zip(schema.arrays, shapes, sizes):
+            self.arrays.append(np.frombuffer(self.raw, spec.dtype, size // spec.dtype.itemsize,
+                                             off).reshape(shape))
+            off += size
+        self._record = schema.arrays[0].dtype.itemsize
+        self._shape_fmt = struct.Struct(f"<{len(dims)}I")
+        self._shape_fmt.pack_into(self.raw, HEADER_SIZE, *dims)
+        self._first = shapes[0][0] if shapes[0] else 1
+
+    def finish(self, count: int | None, *, seq: int, epoch: int, t_data_ns: int | None) -> bytes | bytearray:
+        """The payload with its header packed: all of it (count None or full), or the first
+        ``count`` records of a one-array schema (a copy of that prefix)."""
+        if count is None or count == self._first:
+            _HEADER.pack_into(self.raw, 0, *_header(self.schema, epoch, seq, t_data_ns, None,
+                                                    self._first))
+            return self.raw
+        if len(self.schema.arrays) != 1 or self.schema.arrays[0].ndim != 1:
+            raise ValueError(f"{self.schema.key}: only a one-array 1-D schema is sent short")
+        if not 0 <= count <= self._first:
+            raise ValueError(f"{self.schema.key}: {count} records, room for {self._first}")
+        _HEADER.pack_into(self.raw, 0, *_header(self.schema, epoch, seq, t_data_ns, None, count))
+        struct.pack_into("<I", self.raw, HEADER_SIZE, count)
+        out = bytes(self._view[:self._data_off + count * self._record])
+        struct.pack_into("<I", self.raw, HEADER_SIZE, self._first)
+        return out
+
+
+def record_struct(key: str, record_format: str) -> struct.Struct:
+    """The whole payload of a one-record message of ``key`` as one struct: header, the shape
+    word, the record's fields (``record_format``, e.g. ``"<qdd"`` for ANGLES_DTYPE). The same
+    bytes as :func:`encode` of that one record; a receiver can unpack it in one call."""
+    schema = SCHEMAS[key]
+    if len(schema.arrays) != 1 or schema.arrays[0].ndim != 1:
+        raise ValueError(f"{key}: a record struct needs a schema of one 1-D array")
+    st = struct.Struct(_HEADER.format + "I" + record_format.lstrip("<"))
+    if st.size != HEADER_SIZE + 4 + schema.arrays[0].dtype.itemsize:
+        raise ValueError(f"{key}: format {record_format!r} is not {schema.arrays[0].dtype}")
+    return st
 
 
 class RecordPublisher(BusPublisher):
@@ -305,12 +407,7 @@ class RecordPublisher(BusPublisher):
 
     def __init__(self, session: object, key: str, record_format: str, *,
                  express: bool = False) -> None:
-        schema = SCHEMAS[key]
-        if len(schema.arrays) != 1 or schema.arrays[0].ndim != 1:
-            raise ValueError(f"{key}: RecordPublisher needs a schema of one 1-D array")
-        self._st = struct.Struct(_HEADER.format + "I" + record_format.lstrip("<"))
-        if self._st.size != HEADER_SIZE + 4 + schema.arrays[0].dtype.itemsize:
-            raise ValueError(f"{key}: format {record_format!r} is not {schema.arrays[0].dtype}")
+        self._st = record_struct(key, record_format)
         self._lock = threading.Lock()
         super().__init__(session, key, express=express)
 

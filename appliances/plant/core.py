@@ -11,16 +11,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from appliances.common.bus import FRAME_META_DTYPE, TRUTH_DTYPE, Button
-from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA, TABLE_X_MM, TABLE_Y_MM
+from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
+from appliances.common.geometry import (BALL_RADIUS_MM, EVENT_CAMERA, FRAME_CAMERA, TABLE_X_MM,
+                                        TABLE_Y_MM)
 from appliances.plant.dvs import DVSParams, EventCamera
 from appliances.plant.framecam import FrameCamera, FrameCamParams
 from appliances.plant.mechanics import Mechanics, MechanicsParams
 from appliances.plant.robot import Robot
 from appliances.plant.scene import Light, SceneParams
+from appliances.plant.tick import (FP_AMBIENT, FP_BALL_REFL, FP_EPS, FP_LIGHT_ON, FP_MARGIN, FP_P,
+                                   FP_R, FP_SIZE, FV_ANG_1, FV_ANG_2, FV_LEVEL, FV_NEW_LEVEL,
+                                   FV_SHOT, FV_T_START, FV_TCP_X, FV_TCP_Y, IV_BUTTONS, IV_NZ_I,
+                                   IV_REFRACTORY, IV_STEADY, IV_T1_NS, IV_VALVES, IV_WIDTH, S_LEVEL,
+                                   new_vectors, tick_kernel)
 
 _HISTORY = 512  # physics samples kept for the frame camera's exposure (128 ms at 0.25 ms)
 
@@ -36,6 +44,10 @@ class PlantConfig:
     ball_start_v_mm_s: tuple[float, float] = (0.0, 0.0)
     light_on: bool = True
     frames: bool = True  # render the frame camera (off: events only, for event datasets)
+
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        return FRAME_CAMERA.height, FRAME_CAMERA.width
 
     def __post_init__(self) -> None:
         n = self.tick_s / self.mechanics.dt_s
@@ -54,6 +66,51 @@ class Tick:
     labels: np.ndarray  # LABEL_DTYPE, index-aligned with events
     truth: np.ndarray  # one TRUTH_DTYPE record at t1
     frames: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (meta, image)
+
+
+class TickSink(Protocol):
+    """Where :meth:`Plant.advance` writes a tick: the real-time loop hands out views into the
+    payloads it publishes, so nothing is copied between the kernels and zenoh."""
+
+    def truth_record(self) -> np.ndarray:
+        """A TRUTH_DTYPE array; the tick writes its record at index 0."""
+
+    def event_room(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """EVENT_DTYPE and LABEL_DTYPE arrays with room for n events (written from index 0)."""
+
+    def frame_buffers(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """One FRAME_META_DTYPE record and a (H, W) uint8 image to render a frame into, or None
+        when nobody will see the frame (it is then not rendered)."""
+
+
+class _FreshArrays:
+    """The offline sink: new arrays of the exact size, owned by the Tick."""
+
+    def __init__(self, height: int, width: int) -> None:
+        self.shape = (height, width)
+
+    def truth_record(self) -> np.ndarray:
+        return np.zeros(1, TRUTH_DTYPE)
+
+    def event_room(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.empty(n, EVENT_DTYPE), np.empty(n, LABEL_DTYPE)
+
+    def frame_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(1, FRAME_META_DTYPE), np.empty(self.shape, np.uint8)
+
+
+@dataclass(slots=True)
+class TickResult:
+    """What :meth:`Plant.advance` wrote: n events into the sink's arrays, the truth record, and
+    the frames whose exposure ended in the tick."""
+
+    t0_ns: int
+    t1_ns: int
+    n_events: int
+    events: np.ndarray  # the sink's arrays; the tick's events are [:n_events]
+    labels: np.ndarray
+    truth: np.ndarray
+    frames: list[tuple[np.ndarray, np.ndarray]]
 
 
 class Plant:
@@ -80,13 +137,22 @@ class Plant:
         self._hist[:, 3] = self.light.level
         self._hist[:, 0] = -np.arange(_HISTORY)[::-1] * self._dt_us
         self._next_frame = 0
+        self._frame_due_us = self._frame_times(0)[1]
         self._offs_us = np.arange(0, self._n_sub + 1) * self._dt_us
         self._offs_s = self._offs_us[1:] * 1e-6
-        self._bx = np.empty(self._n_sub + 1)
-        self._by = np.empty(self._n_sub + 1)
-        self._levels = np.empty(self._n_sub + 1)
-        cam = EVENT_CAMERA  # projection matrix as nested lists: scalar math, no numpy per tick
-        self._P = (cam.K @ np.hstack([cam.R, -(cam.R @ cam.C)[:, None]])).tolist()
+        self._traj = np.empty((self._n_sub, 4))
+        self._samp = np.zeros((5, self._n_sub + 1))
+        self._iv, self._fv = new_vectors()
+        self._iv[IV_REFRACTORY] = int(config.dvs.refractory_us)
+        self._iv[IV_WIDTH] = EVENT_CAMERA.width
+        self._fp = np.zeros(FP_SIZE)
+        sc = config.scene
+        self._fp[[FP_R, FP_BALL_REFL, FP_EPS, FP_AMBIENT, FP_LIGHT_ON, FP_MARGIN]] = (
+            BALL_RADIUS_MM, sc.ball_reflectance, config.dvs.log_eps, sc.ambient, sc.light_on,
+            self.dvs.ball_px + 2.0)
+        self._fp[FP_P:FP_P + 12] = self.dvs.P.ravel()
+        self._fresh = _FreshArrays(*config.frame_shape) if config.frames else _FreshArrays(0, 0)
+        self._set_robot_truth()
 
     # --- inputs (what the other appliances drive) --------------------------------------------
     def rebase(self, t0_ns: int) -> None:
@@ -105,6 +171,13 @@ class Plant:
 
     def set_angles(self, motor1_rad: float, motor2_rad: float) -> None:
         self.robot.set_angles(motor1_rad, motor2_rad)
+        self._set_robot_truth()
+
+    def _set_robot_truth(self) -> None:
+        tcp = self.robot.tcp() or (math.nan, math.nan)
+        ang = self.robot.angles or (math.nan, math.nan)
+        fv = self._fv
+        fv[FV_TCP_X], fv[FV_TCP_Y], fv[FV_ANG_1], fv[FV_ANG_2] = tcp[0], tcp[1], ang[0], ang[1]
 
     def set_button(self, button: Button, pressed: bool) -> None:
         bit = 1 << int(button)
@@ -117,33 +190,55 @@ class Plant:
         return self.tick_index * self.config.tick_s * 1e6
 
     def step(self) -> Tick:
-        n = self._n_sub
+        """One tick with its outputs in new arrays (offline users keep them)."""
+        r = self.advance(self._fresh)
+        return Tick(r.t0_ns, r.t1_ns, r.events, r.labels, r.truth, r.frames)
+
+    def advance(self, sink: TickSink) -> TickResult:
+        """One tick written into ``sink``'s arrays (the real-time loop's payloads)."""
+        n_sub = self._n_sub
         t_start = self.t_us
-        prev_x, prev_y = self.mech.state[0], self.mech.state[1]
-        traj = self.mech.step(n, self.valves)
-        ts = t_start + self._offs_us
-        bx = self._bx
-        by = self._by
-        bx[0] = prev_x
-        by[0] = prev_y
-        bx[1:] = traj[:, 0]
-        by[1:] = traj[:, 1]
-        levels = self._levels
-        levels[0] = self.light.level
-        levels[1:] = self.light.advance(self._offs_s)
-        illum = self.light.illumination(levels)
-        events, labels = self.dvs.process(ts, bx, by, illum, float(levels[0] + levels[-1]) / 2)
+        light = self.light
+        iv, fv, samp = self._iv, self._fv, self._samp
+        level0 = light.level
+        target = 1.0 if light.output else 0.0
+        if level0 != target:  # ramping: the LED driver's exponential, as Light computes it
+            samp[S_LEVEL, 0] = level0
+            samp[S_LEVEL, 1:] = light.advance(self._offs_s)
+            iv[IV_STEADY] = 0
+            light_mean = float(samp[S_LEVEL, 0] + samp[S_LEVEL, -1]) / 2
+        else:
+            iv[IV_STEADY] = 1
+            light_mean = float(level0 + level0) / 2
+        dvs = self.dvs
+        t_end = t_start + self._offs_us[-1]
+        nz = dvs.prepare(t_start, t_end, n_sub)
+        iv[IV_VALVES] = self.valves
+        iv[IV_NZ_I] = dvs.nz_i
+        iv[IV_BUTTONS] = self.buttons
         self.tick_index += 1
-        h = self._hist
-        h[:-n] = h[n:]
-        h[-n:, 0] = ts[1:]
-        h[-n:, 1] = bx[1:]
-        h[-n:, 2] = by[1:]
-        h[-n:, 3] = levels[1:]
-        frames = self._frames() if self.frame_cam is not None else []
         t0 = self.t0_ns + int(round(t_start * 1000))
         t1 = self.t0_ns + int(round(self.t_us * 1000))
-        return Tick(t0, t1, events, labels, self._truth(t1), frames)
+        iv[IV_T1_NS] = t1
+        fv[FV_T_START] = t_start
+        fv[FV_LEVEL] = level0
+        fv[FV_SHOT] = dvs.noise_rate_hz(light_mean)[1]
+        fv[FV_NEW_LEVEL] = light.level
+        truth = sink.truth_record()
+        mech = self.mech
+        _, n, lost, bounces = tick_kernel(
+            mech.state, mech.vt, mech.packed, self._traj, self._offs_us, samp, dvs.maps,
+            dvs.last_t, dvs.sc_t, dvs.sc_x, dvs.sc_y, dvs.sc_p, dvs.sc_l, *nz, self._hist, truth,
+            iv, fv, self._fp)
+        dvs.nz_i = int(iv[IV_NZ_I])
+        dvs.lost += lost
+        mech.bounces += bounces
+        ev, lab = sink.event_room(n)
+        dvs.assemble(n, ev, lab)
+        frames = []
+        if self.frame_cam is not None and self._frame_due_us <= self.t_us:
+            frames = self._frames(sink)
+        return TickResult(t0, t1, n, ev, lab, truth, frames)
 
     def run(self, duration_s: float, valves: Callable[[float], int] | None = None,
             light: Callable[[float], bool] | None = None) -> Iterator[Tick]:
@@ -157,40 +252,39 @@ class Plant:
             yield self.step()
 
     # --- outputs -----------------------------------------------------------------------------
-    def _frames(self) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _frame_times(self, index: int) -> tuple[float, float]:
+        """Exposure start and end of frame `index`, plant µs."""
+        p = self.config.frame
+        t_f = index * 1e6 / p.fps
+        return t_f, t_f + p.exposure_s * 1e6
+
+    def _frames(self, sink: TickSink) -> list[tuple[np.ndarray, np.ndarray]]:
         cam = self.frame_cam
         p = cam.p
         out = []
         while True:
-            t_f = self._next_frame * 1e6 / p.fps
-            t_e = t_f + p.exposure_s * 1e6
+            t_f, t_e = self._frame_times(self._next_frame)
             if t_e > self.t_us:
+                self._frame_due_us = t_e
                 return out
+            bufs = sink.frame_buffers()
+            if bufs is None:  # nobody reads it: the camera only keeps its noise stream in step
+                cam.skip()
+                self._next_frame += 1
+                continue
             h = self._hist
             ts = t_f + (np.arange(p.blur_samples) + 0.5) * (t_e - t_f) / p.blur_samples
             bx = np.interp(ts, h[:, 0], h[:, 1])
             by = np.interp(ts, h[:, 0], h[:, 2])
             lev = float(np.interp(ts, h[:, 0], h[:, 3]).mean())
-            img = cam.render(bx, by, float(self.light.illumination(lev)))
-            meta = np.zeros(1, FRAME_META_DTYPE)
+            meta, img = bufs
+            cam.render(bx, by, float(self.light.illumination(lev)), out=img)
             meta["t_start_ns"] = self.t0_ns + int(round(t_f * 1000))
             meta["t_end_ns"] = self.t0_ns + int(round(t_e * 1000))
             meta["index"] = self._next_frame
             meta["light"] = 1 if lev > 0.5 else 0
             out.append((meta, img))
             self._next_frame += 1
-
-    def _truth(self, t_ns: int) -> np.ndarray:
-        x, y, vx, vy = self.mech.state
-        P = self._P
-        w = P[2][0] * x + P[2][1] * y + P[2][2] * BALL_RADIUS_MM + P[2][3]
-        u = (P[0][0] * x + P[0][1] * y + P[0][2] * BALL_RADIUS_MM + P[0][3]) / w
-        v = (P[1][0] * x + P[1][1] * y + P[1][2] * BALL_RADIUS_MM + P[1][3]) / w
-        tcp = self.robot.tcp() or (math.nan, math.nan)
-        ang = self.robot.angles or (math.nan, math.nan)
-        rec = np.array([(t_ns, x, y, vx, vy, u, v, tcp[0], tcp[1], ang[0], ang[1], self.light.level,
-                         self.valves, self.buttons)], TRUTH_DTYPE)
-        return rec
 
 
 def warm_up() -> None:

@@ -183,7 +183,12 @@ def _roi_kernel(P, bx, by, z, margin, H, W) -> tuple[int, int, int, int]:
 
 
 class EventCamera:
-    """A DVS of `camera`'s resolution looking at the scene; one call per plant tick."""
+    """A DVS of `camera`'s resolution looking at the scene, advanced by the plant's tick kernel
+    (tick.py), which reads and updates the per-pixel maps, the refractory times, the scratch
+    event buffers and the noise block kept here."""
+
+    #: the per-pixel float maps, stacked in one array so the tick kernel takes one argument
+    MAPS = ("xb", "yb", "pix_mm", "bg", "c_on", "c_off", "lref")
 
     def __init__(self, params: DVSParams = DVSParams(), scene: SceneParams = SceneParams(),
                  camera: PinholeCamera = EVENT_CAMERA, seed: int = 0, t0_us: int = 0) -> None:
@@ -193,28 +198,28 @@ class EventCamera:
         self.t0_us = t0_us  # CLOCK_REALTIME µs of plant time 0
         H, W = camera.height, camera.width
         self.rng = np.random.default_rng([seed, 0xD45])
-        self.xb, self.yb = camera.pixel_grid_on_plane(BALL_RADIUS_MM)
+        self.maps = np.zeros((len(self.MAPS), H, W))
+        self.xb, self.yb, self.pix_mm, self.bg, self.c_on, self.c_off, self.lref = self.maps
+        self.xb[...], self.yb[...] = camera.pixel_grid_on_plane(BALL_RADIUS_MM)
         xt, yt = camera.pixel_grid_on_plane(0.0)
-        self.bg = background_reflectance(xt, yt, scene, seed)
+        self.bg[...] = background_reflectance(xt, yt, scene, seed)
         # pixel footprint on the ball's plane, for anti-aliased coverage of the ball's edge
-        self.pix_mm = self._footprint()
-        self.c_on = np.maximum(self.rng.normal(params.threshold, params.threshold_sigma, (H, W)),
-                               params.threshold_min)
-        self.c_off = np.maximum(self.rng.normal(params.threshold, params.threshold_sigma, (H, W)),
-                                params.threshold_min)
+        self.pix_mm[...] = self._footprint()
+        self.c_on[...] = np.maximum(self.rng.normal(params.threshold, params.threshold_sigma, (H, W)),
+                                    params.threshold_min)
+        self.c_off[...] = np.maximum(self.rng.normal(params.threshold, params.threshold_sigma, (H, W)),
+                                     params.threshold_min)
         self.last_t = np.full((H, W), -(1 << 40), np.int64)
-        self.lref = np.zeros((H, W))
         self.hot_idx = self.rng.choice(H * W, params.hot_pixels, replace=False).astype(np.int64)
         self.hot_rate = self.rng.uniform(*params.hot_rate_hz, params.hot_pixels)
         self.ball_px = camera.fx * BALL_RADIUS_MM / (camera.C[2] - BALL_RADIUS_MM)
         self.lost = 0
-        self._cap = 1 << 16
-        self._alloc(self._cap)
-        self._full = (0, H, 0, W)
+        self._cap = 0
+        self._alloc(1 << 16)
         self._nz: tuple[np.ndarray, ...] | None = None
         self._nz_end = 0.0
-        self._nz_i = 0
-        self._P = camera.K @ np.hstack([camera.R, -(camera.R @ camera.C)[:, None]])
+        self.nz_i = 0  # next noise candidate of the block
+        self.P = camera.K @ np.hstack([camera.R, -(camera.R @ camera.C)[:, None]])
 
     def _footprint(self) -> np.ndarray:
         du = np.hypot(np.gradient(self.xb, axis=1), np.gradient(self.yb, axis=1))
@@ -222,50 +227,42 @@ class EventCamera:
         return np.sqrt(du * dv)
 
     def _alloc(self, cap: int) -> None:
-        self._t = np.empty(cap, np.int64)
-        self._x = np.empty(cap, np.int16)
-        self._y = np.empty(cap, np.int16)
-        self._p = np.empty(cap, np.int8)
-        self._l = np.empty(cap, np.uint8)
+        """Scratch room for `cap` unsorted events (the kernels never write past it)."""
+        self._cap = cap
+        self.sc_t = np.empty(cap, np.int64)
+        self.sc_x = np.empty(cap, np.int16)
+        self.sc_y = np.empty(cap, np.int16)
+        self.sc_p = np.empty(cap, np.int8)
+        self.sc_l = np.empty(cap, np.uint8)
 
     def reset(self, ball_xy: tuple[float, float], illum: float) -> None:
         """Memorise the current scene in every pixel (a sensor that has settled)."""
-        H, W = self.cam.height, self.cam.width
         cov = np.clip(0.5 + (BALL_RADIUS_MM - np.hypot(self.xb - ball_xy[0], self.yb - ball_xy[1]))
                       / self.pix_mm, 0.0, 1.0)
         refl = self.bg + (self.scene.ball_reflectance - self.bg) * cov
-        self.lref = np.log(illum * refl + self.p.log_eps).reshape(H, W)
+        self.lref[...] = np.log(illum * refl + self.p.log_eps)
 
-    def _roi(self, bx: np.ndarray, by: np.ndarray) -> tuple[int, int, int, int]:
-        return _roi_kernel(self._P, bx, by, BALL_RADIUS_MM, self.ball_px + 2.0, self.cam.height,
-                           self.cam.width)
-
-    def process(self, ts_us: np.ndarray, bx: np.ndarray, by: np.ndarray, illum: np.ndarray,
-                light_level: float) -> tuple[np.ndarray, np.ndarray]:
-        """Events (EVENT_DTYPE, time-ordered) and labels over the samples ts_us[0]..ts_us[-1].
-
-        ts_us: K+1 times in µs since plant time 0 (sample 0 is the end of the previous call),
-        bx, by: ball centre (mm), illum: illumination, at those times; light_level: 0..1 mean
-        light level over the interval (sets the shot-noise rate).
-        """
-        p = self.p
-        changing = illum.max() - illum.min() > 1e-9
-        v0, v1, u0, u1 = self._full if changing else self._roi(bx, by)
-        need = 8 * (v1 - v0) * (u1 - u0) * (len(ts_us) - 1) + 4096
+    def prepare(self, t0_us: float, t1_us: float, n_samples: int) -> tuple[np.ndarray, ...]:
+        """Before a tick over plant time [t0_us, t1_us] with n_samples physics steps: the noise
+        block covering it (drawn ahead in blocks, see _noise_block) and scratch room for the worst
+        case (every pixel crossing 8 times per step, as the signal kernel caps it, plus every
+        candidate left in the block). Returns the block's arrays for the kernel."""
+        if self._nz is None or t0_us >= self._nz_end:
+            while self._nz is None or t0_us >= self._nz_end:  # a new block replaces the old
+                self._noise_block(self._nz_end if self._nz is not None else t0_us)
+        while t1_us > self._nz_end:  # the tick crosses the block's end: the next one follows
+            rest = tuple(a[self.nz_i:] for a in self._nz)
+            self._noise_block(self._nz_end)
+            self._nz = tuple(np.concatenate([r, a]) for r, a in zip(rest, self._nz))
+        need = 8 * self.cam.height * self.cam.width * n_samples + len(self._nz[0]) - self.nz_i + 1
         if need > self._cap:
-            self._cap = need
             self._alloc(need)
-        n, lost = _signal_kernel(self.xb, self.yb, self.pix_mm, self.bg, BALL_RADIUS_MM,
-                                 self.scene.ball_reflectance, p.log_eps, bx, by, illum,
-                                 changing, ts_us, v0, v1, u0, u1, self.lref, self.c_on, self.c_off,
-                                 self.last_t, int(p.refractory_us), self._t, self._x, self._y,
-                                 self._p, self._l)
-        self.lost += lost
-        n = self._add_noise(ts_us[0], ts_us[-1], light_level, n)
-        ev = np.empty(n, EVENT_DTYPE)
-        lab = np.empty(n, LABEL_DTYPE)
-        _assemble(self._t, self._x, self._y, self._p, self._l, n, self.t0_us, ev, lab)
-        return ev, lab
+        return self._nz
+
+    def assemble(self, n: int, events: np.ndarray, labels: np.ndarray) -> None:
+        """Time-order the tick's first n scratch events into events/labels (room for n)."""
+        _assemble(self.sc_t, self.sc_x, self.sc_y, self.sc_p, self.sc_l, n, self.t0_us, events,
+                  labels)
 
     def noise_rate_hz(self, light_level: float) -> tuple[float, float]:
         """(leak, shot) rate per pixel at this light level (0 = off, 1 = on)."""
@@ -300,27 +297,4 @@ class EventCamera:
         o = np.argsort(t, kind="stable")
         self._nz = (pix[o], t[o], pol[o], lab[o], keep_u[o] * shot)
         self._nz_end = t0 + NOISE_BLOCK_US
-        self._nz_i = 0
-
-    def _add_noise(self, t0: float, t1: float, light_level: float, n: int) -> int:
-        shot_now = self.noise_rate_hz(light_level)[1]
-        while True:
-            if self._nz is None or t0 >= self._nz_end:
-                self._noise_block(self._nz_end if self._nz is not None else t0)
-                continue
-            pix, t, pol, lab, keep = self._nz
-            if n + len(pix) - self._nz_i > self._cap:
-                self._grow(n + len(pix) - self._nz_i)
-            n, self._nz_i = _noise_kernel(pix, t, pol, lab, keep, self._nz_i, t1, shot_now,
-                                          self.cam.width, self.last_t, int(self.p.refractory_us),
-                                          self._t, self._x, self._y, self._p, self._l, n)
-            if t1 <= self._nz_end:
-                return n
-            t0 = self._nz_end
-
-    def _grow(self, need: int) -> None:
-        old = (self._t, self._x, self._y, self._p, self._l)
-        self._cap = 2 * need
-        self._alloc(self._cap)
-        for new, o in zip((self._t, self._x, self._y, self._p, self._l), old):
-            new[:len(o)] = o
+        self.nz_i = 0

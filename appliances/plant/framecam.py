@@ -48,17 +48,53 @@ def _develop(mean, sigma, bank, offset, out) -> None:
 
 
 @numba.njit(cache=True)
-def _ball_coverage(xb, yb, pix_mm, bx, by, r, v0, v1, u0, u1, out) -> None:
-    """Mean coverage of each pixel in the box by the ball over the exposure samples."""
+def _ball_box(xb, yb, pix_mm, bx, by, r, v0, v1, u0, u1, bg, g, black, refl, lut, m_box, s_box) -> None:
+    """Mean (DN) and noise σ (bank units) of each pixel of the box the ball covers.
+
+    Coverage is the mean over the exposure samples of each sample's anti-aliased cover; a pixel
+    farther than r + pix/2 from the samples' bounding box is uncovered by every sample (0) and
+    one nearer than r - pix/2 to its far corner is covered by every sample (1), so only the
+    band the edge sweeps is evaluated sample by sample (the same numbers: 0 and K/K are exact).
+    The DN arithmetic is NumPy's for these dtypes: reflectance step in float32, the rest in
+    float64, rounded to float32; σ from the LUT at a quarter DN.
+    """
     K = bx.shape[0]
+    xmin = xmax = bx[0]
+    ymin = ymax = by[0]
+    for k in range(1, K):
+        xmin = min(xmin, bx[k])
+        xmax = max(xmax, bx[k])
+        ymin = min(ymin, by[k])
+        ymax = max(ymax, by[k])
+    refl32 = np.float32(refl)
+    top = lut.shape[0] - 1
     for v in range(v0, v1):
         for u in range(u0, u1):
-            acc = 0.0
-            for k in range(K):
-                d = math.sqrt((xb[v, u] - bx[k]) ** 2 + (yb[v, u] - by[k]) ** 2)
-                c = 0.5 + (r - d) / pix_mm[v, u]
-                acc += 0.0 if c <= 0.0 else (1.0 if c >= 1.0 else c)
-            out[v - v0, u - u0] = acc / K
+            xp = xb[v, u]
+            yp = yb[v, u]
+            pm = pix_mm[v, u]
+            dx = max(xmin - xp, 0.0, xp - xmax)
+            dy = max(ymin - yp, 0.0, yp - ymax)
+            far = r + 0.5 * pm + 1e-6
+            ex = max(abs(xp - xmin), abs(xp - xmax))
+            ey = max(abs(yp - ymin), abs(yp - ymax))
+            near = r - 0.5 * pm - 1e-6
+            if dx * dx + dy * dy > far * far:
+                cov = 0.0
+            elif near > 0.0 and ex * ex + ey * ey < near * near:
+                cov = 1.0
+            else:
+                acc = 0.0
+                for k in range(K):
+                    d = math.sqrt((xp - bx[k]) ** 2 + (yp - by[k]) ** 2)
+                    c = 0.5 + (r - d) / pm
+                    acc += 0.0 if c <= 0.0 else (1.0 if c >= 1.0 else c)
+                cov = acc / K
+            b = bg[v, u]
+            m = np.float32(black + g * (b + (refl32 - b) * cov))
+            i = np.int64(m * 4.0)
+            s_box[v - v0, u - u0] = np.float32(lut[0 if i < 0 else (top if i > top else i)])
+            m_box[v - v0, u - u0] = m
 
 
 class FrameCamera:
@@ -93,32 +129,42 @@ class FrameCamera:
             self._bg_cache = (gain, mean, self._sigma_lut[idx].astype(np.float32))
         return self._bg_cache[1], self._bg_cache[2]
 
+    def skip(self) -> None:
+        """A frame nobody will see: not rendered, but its noise offset is drawn all the same,
+        so the frames after it are the ones a run that rendered everything gets."""
+        self.rng.integers(0, _BANK)
+        self.index += 1
+
     @property
     def period_s(self) -> float:
         return 1.0 / self.p.fps
 
-    def render(self, bx: np.ndarray, by: np.ndarray, illum: float) -> np.ndarray:
-        """One exposure: bx, by = ball centre samples across it, illum = mean illumination."""
+    def render(self, bx: np.ndarray, by: np.ndarray, illum: float,
+               out: np.ndarray | None = None) -> np.ndarray:
+        """One exposure: bx, by = ball centre samples across it, illum = mean illumination;
+        into ``out`` (a (H, W) uint8 array, e.g. a view into the payload that publishes it) or a
+        new image."""
         p = self.p
         g = p.gain_dn * illum
+        bx = np.asarray(bx, float)
+        by = np.asarray(by, float)
         u, v = self.cam.project(bx, by, BALL_RADIUS_MM)
         m = self.ball_px + 2.0
         H, W = self.bg.shape
         v0, v1 = max(0, int(v.min() - m)), min(H, int(math.ceil(v.max() + m)) + 1)
         u0, u1 = max(0, int(u.min() - m)), min(W, int(math.ceil(u.max() + m)) + 1)
         mean, sigma = self._background(g)
-        img = np.empty((H, W), np.uint8)
+        img = np.empty((H, W), np.uint8) if out is None else out
         offset = int(self.rng.integers(0, _BANK))
         _develop(mean, sigma, self.bank, offset, img)
         if v1 > v0 and u1 > u0:  # the ball: its own mean and noise over the box it covers
-            cov = np.empty((v1 - v0, u1 - u0))
-            _ball_coverage(self.xb, self.yb, self.pix_mm, np.asarray(bx, float), np.asarray(by, float),
-                           BALL_RADIUS_MM, v0, v1, u0, u1, cov)
-            bg = self.bg[v0:v1, u0:u1]
-            m_box = (p.black_dn + g * (bg + (self.scene.ball_reflectance - bg) * cov)).astype(np.float32)
-            s_box = self._sigma_lut[np.clip((m_box * 4).astype(np.int64), 0, len(self._sigma_lut) - 1)]
+            m_box = np.empty((v1 - v0, u1 - u0), np.float32)
+            s_box = np.empty((v1 - v0, u1 - u0), np.float32)
+            _ball_box(self.xb, self.yb, self.pix_mm, bx, by, BALL_RADIUS_MM, v0, v1, u0, u1,
+                      self.bg, g, p.black_dn, self.scene.ball_reflectance, self._sigma_lut,
+                      m_box, s_box)
             box = np.empty(m_box.shape, np.uint8)
-            _develop(m_box, s_box.astype(np.float32), self.bank, offset + v0 * W + u0, box)
+            _develop(m_box, s_box, self.bank, offset + v0 * W + u0, box)
             img[v0:v1, u0:u1] = box
         self.index += 1
         return img

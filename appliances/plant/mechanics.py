@@ -174,8 +174,8 @@ class Mechanics:
                  start_mm: tuple[float, float] = (TABLE_X_MM / 2, TABLE_Y_MM / 2),
                  start_v_mm_s: tuple[float, float] = (0.0, 0.0)) -> None:
         self.params = params
-        self._p = params.pack()
-        self._vt = valve_table()
+        self.packed = params.pack()  # the kernel's parameter vector (tick.py takes it too)
+        self.vt = valve_table()
         self.state = np.array([*start_mm, *start_v_mm_s], float)
         self.bounces = 0
         self._buf = np.empty((64, 4))
@@ -189,9 +189,9 @@ class Mechanics:
         if self._buf.shape[0] < n_steps:
             self._buf = np.empty((n_steps, 4))
         out = self._buf[:n_steps]
-        self.bounces += integrate(self.state, int(valves) & 0xFF, n_steps, self._vt, self._p, out)
+        self.bounces += integrate(self.state, int(valves) & 0xFF, n_steps, self.vt, self.packed, out)
         return out
 
     def accel(self, x: float, y: float, valves: int) -> tuple[float, float]:
         """Jet acceleration (mm/s²) on a ball at (x, y): for tests and plots."""
-        return jet_accel(float(x), float(y), int(valves), self._vt, self._p)
+        return jet_accel(float(x), float(y), int(valves), self.vt, self.packed)
