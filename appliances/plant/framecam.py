@@ -54,7 +54,8 @@ def _ball_box(xb, yb, pix_mm, bx, by, r, v0, v1, u0, u1, bg, g, black, refl, lut
     Coverage is the mean over the exposure samples of each sample's anti-aliased cover; a pixel
     farther than r + pix/2 from the samples' bounding box is uncovered by every sample (0) and
     one nearer than r - pix/2 to its far corner is covered by every sample (1), so only the
-    band the edge sweeps is evaluated sample by sample (the same numbers: 0 and K/K are exact).
+    band the edge sweeps is evaluated sample by sample, and there a square root only where that
+    sample's edge crosses the pixel (the same numbers: adding 0.0 or 1.0 and K/K are exact).
     The DN arithmetic is NumPy's for these dtypes: reflectance step in float32, the rest in
     float64, rounded to float32; σ from the LUT at a quarter DN.
     """
@@ -83,11 +84,16 @@ def _ball_box(xb, yb, pix_mm, bx, by, r, v0, v1, u0, u1, bg, g, black, refl, lut
                 cov = 0.0
             elif near > 0.0 and ex * ex + ey * ey < near * near:
                 cov = 1.0
-            else:
+            else:  # the same test per sample: only the samples whose edge crosses the pixel
                 acc = 0.0
                 for k in range(K):
-                    d = math.sqrt((xp - bx[k]) ** 2 + (yp - by[k]) ** 2)
-                    c = 0.5 + (r - d) / pm
+                    d2 = (xp - bx[k]) ** 2 + (yp - by[k]) ** 2
+                    if d2 > far * far:
+                        continue
+                    if near > 0.0 and d2 < near * near:
+                        acc += 1.0
+                        continue
+                    c = 0.5 + (r - math.sqrt(d2)) / pm
                     acc += 0.0 if c <= 0.0 else (1.0 if c >= 1.0 else c)
                 cov = acc / K
             b = bg[v, u]

@@ -131,3 +131,71 @@ def test_record_publisher_encodes_what_bus_decodes() -> None:
         assert raw == ref
     with pytest.raises(ValueError, match="format"):
         bus.RecordPublisher(Session(), bus.Key.ANGLES, "<qd")
+
+
+def test_payload_buffer_sends_the_bytes_of_encode() -> None:
+    """What a producer writes into a PayloadBuffer goes out as encode() would have sent it:
+    a short first array (events of one tick), a full one (truth), two arrays (a frame)."""
+    rng = np.random.default_rng(3)
+    ev_schema = bus.SCHEMAS[bus.Key.EVENTS]
+    buf = bus.PayloadBuffer(ev_schema, [(50,)])
+    raw = rng.integers(0, 255, 50 * EVENT_DTYPE.itemsize, dtype=np.uint8)
+    buf.arrays[0][:] = np.frombuffer(raw.tobytes(), EVENT_DTYPE)
+    for n in (0, 7, 50):
+        out = buf.finish(n, seq=9, epoch=4, t_data_ns=11)
+        t_sent = bus.decode(ev_schema, out).t_sent_ns
+        assert bytes(out) == bus.encode(ev_schema, [buf.arrays[0][:n]], seq=9, epoch=4,
+                                        t_data_ns=11, t_sent_ns=t_sent)
+    fr_schema = bus.SCHEMAS[bus.Key.FRAMES]
+    fb = bus.PayloadBuffer(fr_schema, [(1,), (4, 6)])
+    fb.arrays[0]["index"] = 5
+    fb.arrays[1][:] = rng.integers(0, 255, (4, 6), dtype=np.uint8)
+    out = fb.finish(None, seq=1, epoch=2, t_data_ns=3)
+    msg = bus.decode(fr_schema, out)
+    assert bytes(out) == bus.encode(fr_schema, [fb.arrays[0], fb.arrays[1]], seq=1, epoch=2,
+                                    t_data_ns=3, t_sent_ns=msg.t_sent_ns)
+    assert msg["image"].tobytes() == fb.arrays[1].tobytes() and msg["meta"]["index"][0] == 5
+    with pytest.raises(ValueError, match="sent short"):
+        fb.finish(0, seq=0, epoch=0, t_data_ns=0)
+    with pytest.raises(ValueError, match="room for 50"):
+        buf.finish(51, seq=0, epoch=0, t_data_ns=0)
+    with pytest.raises(ValueError, match="shapes"):
+        bus.PayloadBuffer(fr_schema, [(1,)])
+
+
+@pytest.mark.timeout(60)
+def test_publisher_knows_when_nobody_listens(endpoint: str) -> None:
+    """BusPublisher.matching follows the subscribers of its key (the plant skips a stream nobody
+    reads), and put_buffer reaches a subscriber with sequence numbers like put's."""
+    a = bus.open_session(listen=[endpoint])
+    b = bus.open_session(listen=[], connect=[endpoint])
+    try:
+        pub = bus.BusPublisher(a, bus.Key.LABELS)
+        assert pub.matching is False
+        sub = bus.BusSubscriber(b, bus.Key.LABELS)
+        deadline = time.monotonic() + 20
+        while not pub.matching and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.matching
+        buf = pub.buffer((16,))
+        buf.arrays[0][:] = np.arange(16)
+        while sub.stats.received == 0 and time.monotonic() < deadline:
+            pub.put_buffer(buf, 3)
+            time.sleep(0.05)
+        sub.drain()
+        n0 = sub.stats.received
+        for n in range(10):
+            pub.put_buffer(buf, n)
+        while sub.stats.received < n0 + 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        got = sub.drain()
+        assert [m["labels"].tolist() for m in got] == [list(range(n)) for n in range(10)]
+        assert sub.stats.gaps == 0
+        sub.close()
+        while pub.matching and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.matching is False
+        pub.close()
+    finally:
+        b.close()
+        a.close()

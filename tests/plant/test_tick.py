@@ -1,0 +1,91 @@
+"""One tick as one compiled call (tick.py via Plant.advance): the same outputs as Plant.step,
+written into a sink's arrays, and frames nobody reads leave the camera's stream unchanged."""
+from __future__ import annotations
+
+import numpy as np
+
+from appliances.cn_io.paths import ValveSequencer
+from appliances.common.bus import FRAME_META_DTYPE, TRUTH_DTYPE
+from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
+from appliances.plant.core import Plant, PlantConfig
+
+
+class Sink:
+    """Reused buffers, as the real-time loop's payloads; frames only every other one."""
+
+    def __init__(self, frames_every: int = 1) -> None:
+        self.truth = np.zeros(3, TRUTH_DTYPE)
+        self.ev = np.zeros(8, EVENT_DTYPE)
+        self.lab = np.zeros(8, LABEL_DTYPE)
+        self.frames_every = frames_every
+        self.asked = 0
+
+    def truth_record(self) -> np.ndarray:
+        return self.truth[1:2]
+
+    def event_room(self, n: int):
+        if n > len(self.ev):
+            self.ev, self.lab = np.zeros(2 * n, EVENT_DTYPE), np.zeros(2 * n, LABEL_DTYPE)
+        return self.ev, self.lab
+
+    def frame_buffers(self):
+        self.asked += 1
+        if (self.asked - 1) % self.frames_every:
+            return None
+        return np.zeros(1, FRAME_META_DTYPE), np.zeros((480, 640), np.uint8)
+
+
+def _drive(plant: Plant, seq: ValveSequencer, k: int) -> None:
+    t = plant.t_us * 1e-6
+    plant.set_outputs(seq.step(t), not (0.2 < t < 0.3))
+    if k % 4 == 0:
+        plant.set_angles(2.0 + 0.2 * np.sin(k / 100), 1.0 + 0.1 * np.cos(k / 80))
+
+
+def test_advance_into_a_sink_gives_what_step_gives() -> None:
+    a, b = Plant(seed=5, t0_ns=10**18), Plant(seed=5, t0_ns=10**18)
+    sa, sb = ValveSequencer("loop", "high"), ValveSequencer("loop", "high")
+    sink = Sink()
+    n_frames = 0
+    for k in range(600):  # 0.6 s: the ball moving, the light off and on again, the robot
+        _drive(a, sa, k)
+        _drive(b, sb, k)
+        tick = a.step()
+        r = b.advance(sink)
+        assert (r.t0_ns, r.t1_ns) == (tick.t0_ns, tick.t1_ns)
+        assert r.events[:r.n_events].tobytes() == tick.events.tobytes()
+        assert r.labels[:r.n_events].tobytes() == tick.labels.tobytes()
+        assert sink.truth[1].tobytes() == tick.truth[0].tobytes()
+        assert len(r.frames) == len(tick.frames)
+        for (m1, i1), (m2, i2) in zip(r.frames, tick.frames):
+            assert m1.tobytes() == m2.tobytes() and np.array_equal(i1, i2)
+            n_frames += 1
+    assert n_frames == 39 and a.dvs.lost == b.dvs.lost == 0
+    assert np.isfinite(sink.truth[1]["tcp_x_mm"])
+
+
+def test_skipped_frames_leave_the_others_unchanged() -> None:
+    """A frame nobody reads is not rendered, but the camera's noise stream still advances."""
+    a, b = Plant(seed=2), Plant(seed=2)
+    every, half = Sink(), Sink(frames_every=2)
+    got_a, got_b = [], []
+    for _ in range(200):
+        got_a += a.advance(every).frames
+        got_b += b.advance(half).frames
+    assert len(got_a) == 13 and len(got_b) == 7
+    for (ma, ia), (mb, ib) in zip(got_a[::2], got_b):
+        assert ma["index"][0] == mb["index"][0] and np.array_equal(ia, ib)
+    assert a.frame_cam.index == b.frame_cam.index == 13
+
+
+def test_event_burst_of_a_light_switch_fits_and_is_time_ordered() -> None:
+    plant = Plant(seed=1, config=PlantConfig(frames=False))
+    sink = Sink()
+    total = 0
+    for k in range(30):
+        plant.set_outputs(0, k < 5)
+        r = plant.advance(sink)
+        ev = r.events[:r.n_events]
+        assert np.all(np.diff(ev["t"]) >= 0)
+        total += r.n_events
+    assert total > 128 * 128 and plant.dvs.lost == 0
