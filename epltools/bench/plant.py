@@ -39,8 +39,9 @@ from pathlib import Path
 import click
 
 SCENARIOS = {"nominal": ("loop", "medium"), "high": ("line_x", "high")}
-#: the appliances that talk to the plant on zenoh, as peers of the cell scenario
-PEERS = ("camera", "vision", "drive", "io")
+#: the appliances that talk to the plant on zenoh, as peers of the cell scenario (the scorer is
+#: eplcell.scorer itself)
+PEERS = ("camera", "vision", "drive", "io", "scorer")
 WARMUP_S = 5.0  # the cell scenario's peers connect and the plant settles before measuring
 
 
@@ -96,15 +97,17 @@ def _peer(role: str, endpoint: str, path: str, speed: str) -> None:
 class _Peers:
     """The cell scenario's peers (and the real scorer), started and stopped together."""
 
-    def __init__(self, endpoint: str, path: str, speed: str) -> None:
+    def __init__(self, endpoint: str, path: str, speed: str, without: tuple[str, ...] = ()) -> None:
         self._dir = tempfile.TemporaryDirectory(prefix="bench-plant-")
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        env.pop("ZENOH_RUNTIME", None)  # the peers run as the appliances do
         self.procs = [subprocess.Popen([sys.executable, "-m", "epltools.bench.plant", role,
                                         endpoint, path, speed], env=env)
-                      for role in PEERS]
-        self.procs.append(subprocess.Popen(
-            [sys.executable, "-m", "eplcell.scorer", "--connect", endpoint, "--run-dir",
-             self._dir.name], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                      for role in PEERS if role not in without and role != "scorer"]
+        if "scorer" not in without:
+            self.procs.append(subprocess.Popen(
+                [sys.executable, "-m", "eplcell.scorer", "--connect", endpoint, "--run-dir",
+                 self._dir.name], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 
     def close(self) -> None:
         for p in self.procs:
@@ -223,11 +226,12 @@ def _plant_argv(endpoint: str, seed: int, duration: float | None, rt: bool) -> l
     return argv + (["--rt"] if rt else [])
 
 
-def _cell(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool) -> dict:
+def _cell(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool,
+          without: tuple[str, ...] = ()) -> dict:
     """The plant's own process among the peers: CPU per plant second between two samples
     `seconds` apart, taken once its loop runs and the peers are connected (speed factor 1)."""
     plant = _Plant(endpoint, seed, rt)
-    peers = _Peers(endpoint, path, speed)
+    peers = _Peers(endpoint, path, speed, without)
     try:
         plant.wait_running()
         time.sleep(WARMUP_S)
@@ -248,8 +252,12 @@ def _cell(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: b
             "angles_received_hz": report.get("angles_received", 0) / run_s}
 
 
-def _breakdown(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool) -> dict:
+def _breakdown(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool,
+               without: tuple[str, ...] = ()) -> dict:
     """The cell scenario with the loop here, its main thread's CPU per tick by part."""
+    from appliances.plant.__main__ import ZENOH_RUNTIME
+
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # as the plant's process runs zenoh
     from appliances.common import bus
     from appliances.plant import process as process_mod
     from appliances.plant.core import Plant
@@ -273,7 +281,7 @@ def _breakdown(path: str, speed: str, seconds: float, seed: int, endpoint: str, 
         return wrapper
 
     session = bus.open_session(listen=[endpoint])
-    peers = _Peers(endpoint, path, speed)
+    peers = _Peers(endpoint, path, speed, without)
     saved = process_mod.time
     try:
         proc = process_mod.PlantProcess(Plant(seed=seed, t0_ns=now_ns()), session)
@@ -311,12 +319,12 @@ def _breakdown(path: str, speed: str, seconds: float, seed: int, endpoint: str, 
 
 
 def _soak(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool,
-          stall_every: float | None) -> dict:
+          stall_every: float | None, without: tuple[str, ...] = ()) -> dict:
     """RSS of the plant's process among the peers, every 5 s; slope fitted after WARMUP_S."""
     import numpy as np
 
     plant = _Plant(endpoint, seed, rt)
-    peers = _Peers(endpoint, path, speed)
+    peers = _Peers(endpoint, path, speed, without)
     samples, stalls = [], 0
     try:
         plant.wait_running()
@@ -372,8 +380,11 @@ def _median(runs: list[dict]) -> dict:
               help="only an RSS soak of this many seconds in the cell scenario")
 @click.option("--stall-every", type=click.FloatRange(min=5.0), default=None,
               help="with --soak: stop the plant 1.5 s every this many seconds")
+@click.option("--without", multiple=True, type=click.Choice(PEERS),
+              help="leave this peer out of the cell scenario (repeatable), to see its share")
 def command(as_json: bool, duration: float, runs: int, seed: int, listen: str, scenario: str,
-            rt: bool, breakdown: bool, soak: float | None, stall_every: float | None) -> None:
+            rt: bool, breakdown: bool, soak: float | None, stall_every: float | None,
+            without: tuple[str, ...]) -> None:
     """CPU per plant second of the plant, offline, alone and in the cell's zenoh traffic."""
     from appliances.plant.core import warm_up
 
@@ -381,7 +392,7 @@ def command(as_json: bool, duration: float, runs: int, seed: int, listen: str, s
     names = list(SCENARIOS) if scenario == "all" else [scenario]
     if soak is not None:
         path, speed = SCENARIOS[names[0]]
-        res = _soak(path, speed, soak, seed, listen, rt, stall_every)
+        res = _soak(path, speed, soak, seed, listen, rt, stall_every, without)
         if as_json:
             click.echo(json.dumps(res, indent=2))
         else:
@@ -391,7 +402,7 @@ def command(as_json: bool, duration: float, runs: int, seed: int, listen: str, s
         return
     if breakdown:
         path, speed = SCENARIOS[names[0]]
-        res = _breakdown(path, speed, duration, seed, listen, rt)
+        res = _breakdown(path, speed, duration, seed, listen, rt, without)
         if as_json:
             click.echo(json.dumps(res, indent=2))
             return
@@ -402,14 +413,16 @@ def command(as_json: bool, duration: float, runs: int, seed: int, listen: str, s
             f"{k} {100 * v:.1f} %" for k, v in sorted(res["threads_per_plant_s"].items(),
                                                      key=lambda kv: -kv[1])))
         return
-    result: dict = {"duration_s": duration, "runs": runs, "target_cpu_per_plant_s": 0.25}
+    result: dict = {"duration_s": duration, "runs": runs, "target_cpu_per_plant_s": 0.25,
+                    "peers": [p for p in PEERS if p not in without]}
     for name in names:
         path, speed = SCENARIOS[name]
         result[name] = {
             "path": path, "speed": speed,
             "offline": _median([_offline(path, speed, duration, seed) for _ in range(runs)]),
             "alone": _median([_alone(path, speed, duration, seed, listen) for _ in range(runs)]),
-            "cell": _median([_cell(path, speed, duration, seed, listen, rt) for _ in range(runs)]),
+            "cell": _median([_cell(path, speed, duration, seed, listen, rt, without)
+                             for _ in range(runs)]),
         }
     if as_json:
         click.echo(json.dumps(result, indent=2))
