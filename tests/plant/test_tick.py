@@ -5,33 +5,47 @@ from __future__ import annotations
 import numpy as np
 
 from appliances.cn_io.paths import ValveSequencer
+from appliances.common import bus
 from appliances.common.bus import FRAME_META_DTYPE, TRUTH_DTYPE
 from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
 from appliances.plant.core import Plant, PlantConfig
 
 
 class Sink:
-    """Reused buffers, as the real-time loop's payloads; frames only every other one."""
+    """Reused buffers, as the real-time loop's payloads (bus.PayloadBuffer views with
+    ``payloads``); frames only every other one with ``frames_every=2``."""
 
-    def __init__(self, frames_every: int = 1) -> None:
-        self.truth = np.zeros(3, TRUTH_DTYPE)
-        self.ev = np.zeros(8, EVENT_DTYPE)
-        self.lab = np.zeros(8, LABEL_DTYPE)
+    def __init__(self, frames_every: int = 1, payloads: bool = False) -> None:
+        self.payloads = payloads
+        if payloads:
+            self.truth = bus.PayloadBuffer(bus.SCHEMAS[bus.Key.TRUTH], [(3,)]).arrays[0]
+        else:
+            self.truth = np.zeros(3, TRUTH_DTYPE)
+        self._room(8)
         self.frames_every = frames_every
         self.asked = 0
+
+    def _room(self, n: int) -> None:
+        if self.payloads:
+            self.ev = bus.PayloadBuffer(bus.SCHEMAS[bus.Key.EVENTS], [(n,)]).arrays[0]
+            self.lab = bus.PayloadBuffer(bus.SCHEMAS[bus.Key.LABELS], [(n,)]).arrays[0]
+        else:
+            self.ev, self.lab = np.zeros(n, EVENT_DTYPE), np.zeros(n, LABEL_DTYPE)
 
     def truth_record(self) -> np.ndarray:
         return self.truth[1:2]
 
     def event_room(self, n: int):
         if n > len(self.ev):
-            self.ev, self.lab = np.zeros(2 * n, EVENT_DTYPE), np.zeros(2 * n, LABEL_DTYPE)
+            self._room(2 * n)
         return self.ev, self.lab
 
     def frame_buffers(self):
         self.asked += 1
         if (self.asked - 1) % self.frames_every:
             return None
+        if self.payloads:
+            return tuple(bus.PayloadBuffer(bus.SCHEMAS[bus.Key.FRAMES], [(1,), (480, 640)]).arrays)
         return np.zeros(1, FRAME_META_DTYPE), np.zeros((480, 640), np.uint8)
 
 
@@ -45,7 +59,7 @@ def _drive(plant: Plant, seq: ValveSequencer, k: int) -> None:
 def test_advance_into_a_sink_gives_what_step_gives() -> None:
     a, b = Plant(seed=5, t0_ns=10**18), Plant(seed=5, t0_ns=10**18)
     sa, sb = ValveSequencer("loop", "high"), ValveSequencer("loop", "high")
-    sink = Sink()
+    sink = Sink(payloads=True)  # views into payloads, as the real-time loop's
     n_frames = 0
     for k in range(600):  # 0.6 s: the ball moving, the light off and on again, the robot
         _drive(a, sa, k)
