@@ -17,7 +17,6 @@ import click
 from appliances.common import bus
 from appliances.common.node_cli import endpoints as _endpoints
 
-
 #: zenoh's runtimes (rx, acceptor, application, network) handed over to its one tx thread: the
 #: plant's traffic (a 1 kHz stream in, a 1 kHz stream and 64 frames/s out) needs no more, and one
 #: thread doing all of it costs about a third less than five threads waking each other

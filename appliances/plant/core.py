@@ -19,16 +19,12 @@ from appliances.common.bus import FRAME_META_DTYPE, TRUTH_DTYPE, Button
 from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
 from appliances.common.geometry import (BALL_RADIUS_MM, EVENT_CAMERA, FRAME_CAMERA, TABLE_X_MM,
                                         TABLE_Y_MM)
+from appliances.plant import tick as T
 from appliances.plant.dvs import DVSParams, EventCamera
 from appliances.plant.framecam import FrameCamera, FrameCamParams
 from appliances.plant.mechanics import Mechanics, MechanicsParams
 from appliances.plant.robot import Robot
 from appliances.plant.scene import Light, SceneParams
-from appliances.plant.tick import (FP_AMBIENT, FP_BALL_REFL, FP_EPS, FP_LIGHT_ON, FP_MARGIN, FP_P,
-                                   FP_R, FP_SIZE, FV_ANG_1, FV_ANG_2, FV_LEVEL, FV_NEW_LEVEL,
-                                   FV_SHOT, FV_T_START, FV_TCP_X, FV_TCP_Y, IV_BUTTONS, IV_NZ_I,
-                                   IV_REFRACTORY, IV_STEADY, IV_T1_NS, IV_VALVES, IV_WIDTH, S_LEVEL,
-                                   new_vectors, tick_kernel)
 
 _HISTORY = 512  # physics samples kept for the frame camera's exposure (128 ms at 0.25 ms)
 
@@ -142,15 +138,15 @@ class Plant:
         self._offs_s = self._offs_us[1:] * 1e-6
         self._traj = np.empty((self._n_sub, 4))
         self._samp = np.zeros((5, self._n_sub + 1))
-        self._iv, self._fv = new_vectors()
-        self._iv[IV_REFRACTORY] = int(config.dvs.refractory_us)
-        self._iv[IV_WIDTH] = EVENT_CAMERA.width
-        self._fp = np.zeros(FP_SIZE)
+        self._iv, self._fv = T.new_vectors()
+        self._iv[T.IV_REFRACTORY] = int(config.dvs.refractory_us)
+        self._iv[T.IV_WIDTH] = EVENT_CAMERA.width
+        self._fp = np.zeros(T.FP_SIZE)
         sc = config.scene
-        self._fp[[FP_R, FP_BALL_REFL, FP_EPS, FP_AMBIENT, FP_LIGHT_ON, FP_MARGIN]] = (
+        self._fp[[T.FP_R, T.FP_BALL_REFL, T.FP_EPS, T.FP_AMBIENT, T.FP_LIGHT_ON, T.FP_MARGIN]] = (
             BALL_RADIUS_MM, sc.ball_reflectance, config.dvs.log_eps, sc.ambient, sc.light_on,
             self.dvs.ball_px + 2.0)
-        self._fp[FP_P:FP_P + 12] = self.dvs.P.ravel()
+        self._fp[T.FP_P:T.FP_P + 12] = self.dvs.P.ravel()
         self._fresh = _FreshArrays(*config.frame_shape) if config.frames else _FreshArrays(0, 0)
         self._set_robot_truth()
 
@@ -177,7 +173,8 @@ class Plant:
         tcp = self.robot.tcp() or (math.nan, math.nan)
         ang = self.robot.angles or (math.nan, math.nan)
         fv = self._fv
-        fv[FV_TCP_X], fv[FV_TCP_Y], fv[FV_ANG_1], fv[FV_ANG_2] = tcp[0], tcp[1], ang[0], ang[1]
+        fv[T.FV_TCP_X], fv[T.FV_TCP_Y] = tcp
+        fv[T.FV_ANG_1], fv[T.FV_ANG_2] = ang
 
     def set_button(self, button: Button, pressed: bool) -> None:
         bit = 1 << int(button)
@@ -203,34 +200,34 @@ class Plant:
         level0 = light.level
         target = 1.0 if light.output else 0.0
         if level0 != target:  # ramping: the LED driver's exponential, as Light computes it
-            samp[S_LEVEL, 0] = level0
-            samp[S_LEVEL, 1:] = light.advance(self._offs_s)
-            iv[IV_STEADY] = 0
-            light_mean = float(samp[S_LEVEL, 0] + samp[S_LEVEL, -1]) / 2
+            samp[T.S_LEVEL, 0] = level0
+            samp[T.S_LEVEL, 1:] = light.advance(self._offs_s)
+            iv[T.IV_STEADY] = 0
+            light_mean = float(samp[T.S_LEVEL, 0] + samp[T.S_LEVEL, -1]) / 2
         else:
-            iv[IV_STEADY] = 1
+            iv[T.IV_STEADY] = 1
             light_mean = float(level0 + level0) / 2
         dvs = self.dvs
         t_end = t_start + self._offs_us[-1]
         nz = dvs.prepare(t_start, t_end, n_sub)
-        iv[IV_VALVES] = self.valves
-        iv[IV_NZ_I] = dvs.nz_i
-        iv[IV_BUTTONS] = self.buttons
+        iv[T.IV_VALVES] = self.valves
+        iv[T.IV_NZ_I] = dvs.nz_i
+        iv[T.IV_BUTTONS] = self.buttons
         self.tick_index += 1
         t0 = self.t0_ns + int(round(t_start * 1000))
         t1 = self.t0_ns + int(round(self.t_us * 1000))
-        iv[IV_T1_NS] = t1
-        fv[FV_T_START] = t_start
-        fv[FV_LEVEL] = level0
-        fv[FV_SHOT] = dvs.noise_rate_hz(light_mean)[1]
-        fv[FV_NEW_LEVEL] = light.level
+        iv[T.IV_T1_NS] = t1
+        fv[T.FV_T_START] = t_start
+        fv[T.FV_LEVEL] = level0
+        fv[T.FV_SHOT] = dvs.noise_rate_hz(light_mean)[1]
+        fv[T.FV_NEW_LEVEL] = light.level
         truth = sink.truth_record()
         mech = self.mech
-        _, n, lost, bounces = tick_kernel(
+        _, n, lost, bounces = T.tick_kernel(
             mech.state, mech.vt, mech.packed, self._traj, self._offs_us, samp, dvs.maps,
             dvs.last_t, dvs.sc_t, dvs.sc_x, dvs.sc_y, dvs.sc_p, dvs.sc_l, *nz, self._hist, truth,
             iv, fv, self._fp)
-        dvs.nz_i = int(iv[IV_NZ_I])
+        dvs.nz_i = int(iv[T.IV_NZ_I])
         dvs.lost += lost
         mech.bounces += bounces
         ev, lab = sink.event_room(n)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE, EventLabel
+from appliances.common.events import EventLabel
 from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA, PinholeCamera
 from appliances.plant.scene import SceneParams, background_reflectance
 

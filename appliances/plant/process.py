@@ -65,7 +65,7 @@ class _Payloads:
     """The TickSink of the real-time loop: the plant writes its tick into the payloads the
     publishers send (see core.TickSink)."""
 
-    def __init__(self, proc: "PlantProcess") -> None:
+    def __init__(self, proc: PlantProcess) -> None:
         self.proc = proc
         self.events = proc.pub_events.buffer((EVENT_ROOM,))
         self.labels = proc.pub_labels.buffer((EVENT_ROOM,))
@@ -98,8 +98,13 @@ class _Payloads:
 
 
 class PlantProcess:
-    def __init__(self, plant: Plant, session: object, *, publish_frames: bool = True) -> None:
+    def __init__(self, plant: Plant, session: object, *, publish_frames: bool = True,
+                 replay: object | None = None) -> None:
+        """replay: publishes a recording's events instead of the simulated event camera's
+        (``eplcell up --events-from``): anything with ``between(t0_us, t1_us, base_us)`` (the
+        events of plant time [t0_us, t1_us), stamped base_us + plant time) and ``labels(n)``."""
         self.plant = plant
+        self.replay = replay
         self.session = session
         self.stats = ProcessStats()
         self.publish_frames = publish_frames and plant.frame_cam is not None
@@ -134,6 +139,15 @@ class PlantProcess:
         rec["estop_robot"] = (b >> Button.ESTOP_ROBOT) & 1
         rec["reset"] = (b >> Button.RESET) & 1
         self.pub_buttons.put([rec], t_data_ns=t_ns)
+
+    def _publish_replay(self, t0_ns: int, t1_ns: int) -> int:
+        """The recording's events of this tick in place of the simulated ones."""
+        base = self.plant.t0_ns
+        ev = self.replay.between((t0_ns - base) // 1000, (t1_ns - base) // 1000, base // 1000)
+        self.pub_events.put([ev], t_data_ns=t1_ns)
+        if self.pub_labels.matching:
+            self.pub_labels.put([self.replay.labels(len(ev))], t_data_ns=t1_ns)
+        return len(ev)
 
     def _sync_stats(self) -> None:
         s, i = self.stats, self.inputs.stats
@@ -175,12 +189,15 @@ class PlantProcess:
                 else:
                     time.sleep(-lag / 1e9)
                 n, t1 = tick.n_events, tick.t1_ns
-                if pub_events.matching:
-                    pub_events.put_buffer(pay.events, n, t_data_ns=t1)
+                if self.replay is not None:
+                    n = self._publish_replay(tick.t0_ns, t1)
                 else:
-                    st.events_unread += 1
-                if pub_labels.matching:
-                    pub_labels.put_buffer(pay.labels, n, t_data_ns=t1)
+                    if pub_events.matching:
+                        pub_events.put_buffer(pay.events, n, t_data_ns=t1)
+                    else:
+                        st.events_unread += 1
+                    if pub_labels.matching:
+                        pub_labels.put_buffer(pay.labels, n, t_data_ns=t1)
                 st.events += n
                 for buf in pay.frames_out:
                     pub_frames.put_buffer(buf, t_data_ns=int(buf.arrays[0]["t_start_ns"][0]))

@@ -33,7 +33,8 @@ def test_polled_inputs(endpoint: str) -> None:
         assert inp.angles() is None and inp.outputs() is None and inp.buttons() == []
         assert _wait(lambda: angles.matching and outputs.matching and cmds.matching)
         # the drive's stream: only the newest is taken, all are counted
-        assert _wait(lambda: (angles.put(1, 0.5, 0.25), inp.angles())[1]) == (0.5, 0.25)
+        angles.put(1, 0.5, 0.25)  # matching: the route is there, one put arrives
+        assert _wait(lambda: inp.angles()) == (0.5, 0.25)
         n0 = inp.stats.angles_received
         for k in range(5):
             angles.put(k, 1.0 + k, 2.0)

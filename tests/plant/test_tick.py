@@ -103,3 +103,47 @@ def test_event_burst_of_a_light_switch_fits_and_is_time_ordered() -> None:
         assert np.all(np.diff(ev["t"]) >= 0)
         total += r.n_events
     assert total > 128 * 128 and plant.dvs.lost == 0
+
+
+class _Replay:
+    """The replay interface PlantProcess takes (eplcell up --events-from): one event per tick."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[int, int, int]] = []
+
+    def between(self, t0_us: int, t1_us: int, base_us: int) -> np.ndarray:
+        self.calls.append((t0_us, t1_us, base_us))
+        ev = np.zeros(1, EVENT_DTYPE)
+        ev["t"], ev["x"], ev["y"], ev["p"] = base_us + t0_us, 7, 9, 1
+        return ev
+
+    @staticmethod
+    def labels(n: int) -> np.ndarray:
+        return np.full(n, 255, LABEL_DTYPE)
+
+
+def test_process_publishes_a_replay_instead_of_the_simulated_events(endpoint: str) -> None:
+    import time
+
+    from appliances.plant.process import PlantProcess
+
+    a = bus.open_session(listen=[endpoint])
+    b = bus.open_session(listen=[], connect=[endpoint])
+    try:
+        sub = bus.BusSubscriber(b, bus.Key.EVENTS)
+        replay = _Replay()
+        proc = PlantProcess(Plant(seed=1, config=PlantConfig(frames=False)), a, replay=replay)
+        deadline = time.monotonic() + 20
+        while not proc.pub_events.matching and time.monotonic() < deadline:
+            time.sleep(0.05)
+        st = proc.run(0.3)
+        proc.close()
+        time.sleep(0.3)
+        got = sub.drain()
+        assert st.events == 300 and len(replay.calls) == 300
+        assert [c[:2] for c in replay.calls[:2]] == [(0, 1000), (1000, 2000)]
+        assert len(got) >= 250 and all(len(m["events"]) == 1 for m in got)
+        assert got[-1]["events"]["x"][0] == 7
+    finally:
+        b.close()
+        a.close()
