@@ -365,23 +365,33 @@ class PayloadBuffer:
         self._shape_fmt = struct.Struct(f"<{len(dims)}I")
         self._shape_fmt.pack_into(self.raw, HEADER_SIZE, *dims)
         self._first = shapes[0][0] if shapes[0] else 1
+        self._sid = schema.schema_id
+        one_1d = len(schema.arrays) == 1 and schema.arrays[0].ndim == 1
+        self._short = struct.Struct(_HEADER.format + "I") if one_1d else None
 
-    def finish(self, count: int | None, *, seq: int, epoch: int, t_data_ns: int | None) -> bytes | bytearray:
+    def finish(self, count: int | None, *, seq: int, epoch: int,
+               t_data_ns: int | None) -> bytes | bytearray:
         """The payload with its header packed: all of it (count None or full), or the first
         ``count`` records of a one-array schema (a copy of that prefix)."""
+        sent = now_ns()
+        t_data = sent if t_data_ns is None else t_data_ns
         if count is None or count == self._first:
-            _HEADER.pack_into(self.raw, 0, *_header(self.schema, epoch, seq, t_data_ns, None,
-                                                    self._first))
+            if self._short is not None:  # the shape word too: a short send left its count
+                self._short.pack_into(self.raw, 0, PAYLOAD_MAGIC, PAYLOAD_VERSION, self._sid, 0,
+                                      epoch & 0xFFFFFFFF, seq, t_data, sent, self._first,
+                                      self._first)
+            else:
+                _HEADER.pack_into(self.raw, 0, PAYLOAD_MAGIC, PAYLOAD_VERSION, self._sid, 0,
+                                  epoch & 0xFFFFFFFF, seq, t_data, sent, self._first)
             return self.raw
-        if len(self.schema.arrays) != 1 or self.schema.arrays[0].ndim != 1:
+        if self._short is None:
             raise ValueError(f"{self.schema.key}: only a one-array 1-D schema is sent short")
         if not 0 <= count <= self._first:
             raise ValueError(f"{self.schema.key}: {count} records, room for {self._first}")
-        _HEADER.pack_into(self.raw, 0, *_header(self.schema, epoch, seq, t_data_ns, None, count))
-        struct.pack_into("<I", self.raw, HEADER_SIZE, count)
-        out = bytes(self._view[:self._data_off + count * self._record])
-        struct.pack_into("<I", self.raw, HEADER_SIZE, self._first)
-        return out
+        # header and shape word in one call; the prefix is copied out (every send packs both)
+        self._short.pack_into(self.raw, 0, PAYLOAD_MAGIC, PAYLOAD_VERSION, self._sid, 0,
+                              epoch & 0xFFFFFFFF, seq, t_data, sent, count, count)
+        return bytes(self._view[:self._data_off + count * self._record])
 
 
 def record_struct(key: str, record_format: str) -> struct.Struct:

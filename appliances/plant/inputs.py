@@ -96,29 +96,25 @@ class PolledInputs:
         self._dec_angles = _RecordDecoder(Key.ANGLES, "<qdd")
         self._n_outputs = _SeqCount()
         self._n_angles = _SeqCount()
+        self._button_schema = bus.SCHEMAS[Key.BUTTON_CMD]
 
-    def _take(self, sub: object, dec: _RecordDecoder) -> tuple[int, int, tuple] | None:
-        sample = sub.try_recv()
-        if sample is None:
-            return None
+    def _decode(self, sample: object, dec: _RecordDecoder) -> tuple[int, int, tuple] | None:
         try:
             return dec(sample.payload.to_bytes())
         except (bus.PayloadError, struct.error, ValueError):
             self.stats.malformed += 1
             return None
 
-    def outputs(self) -> tuple[int, bool] | None:
-        """The newest (valves, light) since the last call, or None."""
-        got = self._take(self._outputs, self._dec_outputs)
+    def _on_outputs(self, sample: object) -> tuple[int, bool] | None:
+        got = self._decode(sample, self._dec_outputs)
         if got is None:
             return None
         epoch, seq, (_t, valves, light) = got
         self.stats.outputs_received += self._n_outputs.count(epoch, seq)
         return int(valves), bool(light)
 
-    def angles(self) -> tuple[float, float] | None:
-        """The newest finite (motor1_rad, motor2_rad) since the last call, or None."""
-        got = self._take(self._angles, self._dec_angles)
+    def _on_angles(self, sample: object) -> tuple[float, float] | None:
+        got = self._decode(sample, self._dec_angles)
         if got is None:
             return None
         epoch, seq, (_t, m1, m2) = got
@@ -128,24 +124,56 @@ class PolledInputs:
         self.stats.angles_taken += 1
         return float(m1), float(m2)
 
+    def _on_buttons(self, sample: object, out: list[tuple[int, bool]]) -> None:
+        try:
+            msg = bus.decode(self._button_schema, sample.payload.to_bytes())
+        except bus.PayloadError:
+            self.stats.malformed += 1
+            return
+        for b, p in zip(np.asarray(msg["cmd"]["button"]).tolist(),
+                        np.asarray(msg["cmd"]["pressed"]).tolist()):
+            if b in Button._value2member_map_ and p in (0, 1):
+                out.append((b, bool(p)))
+                self.stats.button_cmds += 1
+            else:
+                self.stats.bad_button_cmds += 1
+
+    def outputs(self) -> tuple[int, bool] | None:
+        """The newest (valves, light) since the last call, or None."""
+        sample = self._outputs.try_recv()
+        return None if sample is None else self._on_outputs(sample)
+
+    def angles(self) -> tuple[float, float] | None:
+        """The newest finite (motor1_rad, motor2_rad) since the last call, or None."""
+        sample = self._angles.try_recv()
+        return None if sample is None else self._on_angles(sample)
+
     def buttons(self) -> list[tuple[int, bool]]:
         """Every valid (button, pressed) command since the last call, in order."""
         out: list[tuple[int, bool]] = []
-        schema = bus.SCHEMAS[Key.BUTTON_CMD]
         while (sample := self._buttons.try_recv()) is not None:
-            try:
-                msg = bus.decode(schema, sample.payload.to_bytes())
-            except bus.PayloadError:
-                self.stats.malformed += 1
-                continue
-            for b, p in zip(np.asarray(msg["cmd"]["button"]).tolist(),
-                            np.asarray(msg["cmd"]["pressed"]).tolist()):
-                if b in Button._value2member_map_ and p in (0, 1):
-                    out.append((b, bool(p)))
-                    self.stats.button_cmds += 1
-                else:
-                    self.stats.bad_button_cmds += 1
+            self._on_buttons(sample, out)
         return out
+
+    def apply(self, plant: object) -> bool:
+        """Once per tick: the newest outputs and angles and every button command handed to the
+        plant (the same as the three calls above, in fewer steps); True if a button came."""
+        sample = self._outputs.try_recv()
+        if sample is not None and (out := self._on_outputs(sample)) is not None:
+            plant.set_outputs(*out)
+        sample = self._angles.try_recv()
+        if sample is not None and (ang := self._on_angles(sample)) is not None:
+            plant.set_angles(*ang)
+        sample = self._buttons.try_recv()
+        if sample is None:
+            return False
+        cmds: list[tuple[int, bool]] = []
+        while sample is not None:
+            self._on_buttons(sample, cmds)
+            sample = self._buttons.try_recv()
+        for b, pressed in cmds:
+            plant.set_button(Button(b), pressed)
+        return True
 
     def close(self) -> None:
         for s in (self._outputs, self._angles, self._buttons):

@@ -119,17 +119,7 @@ class PlantProcess:
 
     def _apply_inputs(self) -> bool:
         """Hand the newest inputs to the plant; True if a button command came."""
-        inp, plant = self.inputs, self.plant
-        out = inp.outputs()
-        if out is not None:
-            plant.set_outputs(*out)
-        ang = inp.angles()
-        if ang is not None:
-            plant.set_angles(*ang)
-        cmds = inp.buttons()
-        for b, pressed in cmds:
-            plant.set_button(Button(b), pressed)
-        return bool(cmds)
+        return self.inputs.apply(self.plant)
 
     def _publish_buttons(self, t_ns: int) -> None:
         b = self.plant.buttons

@@ -141,8 +141,9 @@ def test_payload_buffer_sends_the_bytes_of_encode() -> None:
     buf = bus.PayloadBuffer(ev_schema, [(50,)])
     raw = rng.integers(0, 255, 50 * EVENT_DTYPE.itemsize, dtype=np.uint8)
     buf.arrays[0][:] = np.frombuffer(raw.tobytes(), EVENT_DTYPE)
-    for n in (0, 7, 50):
+    for n in (0, 7, 50, 3, 50, None):  # short and full sends in any order
         out = buf.finish(n, seq=9, epoch=4, t_data_ns=11)
+        n = 50 if n is None else n
         t_sent = bus.decode(ev_schema, out).t_sent_ns
         assert bytes(out) == bus.encode(ev_schema, [buf.arrays[0][:n]], seq=9, epoch=4,
                                         t_data_ns=11, t_sent_ns=t_sent)

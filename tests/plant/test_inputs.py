@@ -61,3 +61,46 @@ def test_polled_inputs(endpoint: str) -> None:
     finally:
         b.close()
         a.close()
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def set_outputs(self, valves: int, light: bool) -> None:
+        self.calls.append(("outputs", valves, light))
+
+    def set_angles(self, m1: float, m2: float) -> None:
+        self.calls.append(("angles", m1, m2))
+
+    def set_button(self, button: bus.Button, pressed: bool) -> None:
+        self.calls.append(("button", int(button), pressed))
+
+
+@pytest.mark.timeout(60)
+def test_apply_hands_everything_to_the_plant(endpoint: str) -> None:
+    a = bus.open_session(listen=[endpoint])
+    b = bus.open_session(listen=[], connect=[endpoint])
+    try:
+        inp = PolledInputs(a)
+        angles = bus.RecordPublisher(b, bus.Key.ANGLES, "<qdd")
+        outputs = bus.RecordPublisher(b, bus.Key.OUTPUTS, "<qBB")
+        cmds = bus.BusPublisher(b, bus.Key.BUTTON_CMD)
+        assert _wait(lambda: angles.matching and outputs.matching and cmds.matching)
+        plant = _Recorder()
+        assert inp.apply(plant) is False and plant.calls == []
+        outputs.put(1, 0x11, 1)
+        angles.put(2, 0.5, 0.75)
+        cmd = np.zeros(2, bus.BUTTON_CMD_DTYPE)
+        cmd["button"], cmd["pressed"] = [bus.Button.RESET, bus.Button.RESET], [1, 0]
+        cmds.put([cmd])
+        came = []
+        assert _wait(lambda: (came.append(inp.apply(plant)), len(plant.calls) >= 4)[1])
+        assert True in came
+        assert ("outputs", 0x11, True) in plant.calls and ("angles", 0.5, 0.75) in plant.calls
+        assert [c for c in plant.calls if c[0] == "button"] == [
+            ("button", int(bus.Button.RESET), True), ("button", int(bus.Button.RESET), False)]
+        inp.close()
+    finally:
+        b.close()
+        a.close()
