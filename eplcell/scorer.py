@@ -37,9 +37,9 @@ class Scorer:
         self.session = bus.open_session(listen=[], connect=connect)
         schema = bus.SCHEMAS[bus.Key.TRUTH]
         self._subs = [
-            self.session.declare_subscriber(bus.Key.TRUTH, self._on_truth(schema)),
-            self.session.declare_subscriber(bus.Key.EVENTS, self._on_size("events")),
-            self.session.declare_subscriber(bus.Key.FRAMES, self._on_size("frames")),
+            bus.subscribe(self.session, bus.Key.TRUTH, self._on_truth(schema)),
+            bus.subscribe(self.session, bus.Key.EVENTS, self._on_size("events")),
+            bus.subscribe(self.session, bus.Key.FRAMES, self._on_size("frames")),
         ]
 
     def _on_truth(self, schema):

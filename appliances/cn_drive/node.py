@@ -160,8 +160,7 @@ class DriveNode:
         plant, on the appliance's zenoh session."""
         angles = bus.RecordPublisher(ctx.session, bus.Key.ANGLES, "<qdd")
         wire = StoWire()
-        sub = ctx.session.declare_subscriber(bus.Key.STO_WIRE,  # type: ignore[attr-defined]
-                                             wire.on_sample)
+        sub = bus.subscribe(ctx.session, bus.Key.STO_WIRE, wire.on_sample)
         node = cls(ctx.device, wire=wire,
                    publish_angles=lambda t, m1, m2, stamp: angles.put(t, m1, m2,
                                                                       t_data_ns=stamp))

@@ -465,6 +465,20 @@ class StreamStats:
             self.latencies_ns.append(recv_ns - msg.t_sent_ns)
 
 
+def subscribe(session: object, key: str, callback: Callable[[object], None]) -> object:
+    """A zenoh subscriber whose callback runs on zenoh's own receiving thread.
+
+    zenoh-python by default hands each sample to a Python thread of its own that then runs the
+    callback: a third thread woken per sample (the receiver, that thread, and whoever the
+    callback wakes), at the event stream's 1 kHz a tenth of a core in the camera node. The
+    cell's callbacks are short (decode, append, count: no blocking), so they run where the
+    sample arrives (zenoh.handlers.Callback(..., indirect=False)).
+    """
+    import zenoh
+
+    return session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
+
+
 class BusSubscriber:
     """Subscribes one key, decodes it and counts gaps, reorders and malformed payloads.
 
@@ -481,7 +495,7 @@ class BusSubscriber:
         self._keep_latency = keep_latency
         self._queue: queue.Queue[Message] = queue.Queue(maxsize)
         self._lock = threading.Lock()
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        self._sub = subscribe(session, key, self._on_sample)
 
     def _on_sample(self, sample: object) -> None:
         recv = now_ns()
