@@ -152,12 +152,15 @@ class PlantProcess:
         pub_events, pub_labels, pub_frames, pub_truth = (self.pub_events, self.pub_labels,
                                                          self.pub_frames, self.pub_truth)
         tick_ns = plant.config.tick_s * 1e9 / speed_factor
-        if plant.tick_index == 0:
-            plant.rebase(now_ns())  # plant time 0 = now, not when the process began
         n_ticks = None if duration_s is None else int(round(duration_s / plant.config.tick_s))
         buttons_every = max(1, int(round(BUTTONS_PERIOD_S / plant.config.tick_s)))
         gc.collect()
         gc.freeze()  # start-up objects (numba, zenoh, numpy) leave the collector's generations
+        # plant time 0 = the pacing clock's start, taken after the collection above: rebasing
+        # before it aged every timestamp by the collection's 50-90 ms, and the camera's tracker
+        # then dropped its positions as older than max_age (the cell stopped following the ball)
+        if plant.tick_index == 0:
+            plant.rebase(now_ns())
         start = mono_ns()
         try:
             while not self.stop.is_set() and (n_ticks is None or st.ticks < n_ticks):
