@@ -35,7 +35,7 @@ COPY eplcell /src/eplcell
 RUN set -eu; \
     pip install --no-cache-dir --no-index --no-deps --no-build-isolation --force-reinstall /src; \
     rm -rf /src; \
-    python -c "import epl.node, epl.transport.raw, appliances.mn_panel"; \
+    python -c "import epl.device, epl.transport.raw, appliances.mn_panel, appliances.cn_camera, appliances.plant"; \
     mkdir -p /data /run/eplcell
 
 COPY docker/entrypoint.sh docker/healthcheck.py docker/capture.py /usr/local/lib/eplcell/
