@@ -147,3 +147,33 @@ def test_process_publishes_a_replay_instead_of_the_simulated_events(endpoint: st
     finally:
         b.close()
         a.close()
+
+
+def test_plant_time_starts_when_the_ticks_do_not_before_the_start_up_collection(
+        monkeypatch, endpoint: str) -> None:
+    """A slow start (gc.collect of numba's and zenoh's objects took 50-90 ms) must not age the
+    timestamps: plant time 0 is taken after it, as the first tick starts."""
+    import gc
+    import time
+
+    from appliances.plant import process as plant_process
+    from appliances.plant.process import PlantProcess
+    from epl.clock import now_ns
+
+    slow_collect = gc.collect
+
+    def collect(*a):
+        time.sleep(0.2)
+        return slow_collect(*a)
+
+    monkeypatch.setattr(plant_process.gc, "collect", collect)
+    a = bus.open_session(listen=[endpoint])
+    try:
+        plant = Plant(seed=1, config=PlantConfig(frames=False))
+        proc = PlantProcess(plant, a)
+        before = now_ns()
+        proc.run(0.01)
+        proc.close()
+        assert plant.t0_ns - before >= 200e6  # after the (slow) collection, not before it
+    finally:
+        a.close()
