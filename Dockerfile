@@ -32,10 +32,11 @@ RUN set -eu; \
 COPY epl /src/epl
 COPY appliances /src/appliances
 COPY eplcell /src/eplcell
+COPY epltools /src/epltools
 RUN set -eu; \
     pip install --no-cache-dir --no-index --no-deps --no-build-isolation --force-reinstall /src; \
     rm -rf /src; \
-    python -c "import epl.device, epl.transport.raw, appliances.mn_panel, appliances.cn_camera, appliances.plant"; \
+    python -c "import epl.device, epl.transport.raw, epltools.pcap, appliances.mn_panel, appliances.cn_camera, appliances.plant"; \
     mkdir -p /data /run/eplcell
 
 COPY docker/entrypoint.sh docker/healthcheck.py docker/capture.py /usr/local/lib/eplcell/

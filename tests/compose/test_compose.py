@@ -27,7 +27,7 @@ from tests.helpers import install_hint, require_tools
 
 REPO = Path(__file__).resolve().parents[2]
 CONTEXT_PATHS = ("Dockerfile", ".dockerignore", "docker-compose.yml", "pyproject.toml",
-                 "README.md", "epl", "appliances", "eplcell", "docker")
+                 "README.md", "epl", "epltools", "appliances", "eplcell", "docker")
 NODES = ("mn_panel", "cn_camera", "cn_drive", "cn_io")
 SERVICES = (*NODES, "capture")
 IMAGE = "eplcell:test"
