@@ -8,8 +8,8 @@ Sources, each measured where it happens:
   timestamp of that PReq in the segment capture, i.e. sensor data → the frame that carries the
   resulting target to the drive. Without a capture, the panel's own figure
   (``mn_panel.app.json``: stamp → PReq handed to the socket);
-* data rates: the scorer's byte counts of the sensor streams, the camera's LDSI output count,
-  and what each path puts on its network (the camera's PRes on POWERLINK, the vision PC's
+* data rates: the plant's byte counts of the sensor streams (via the scorer), the camera's
+  LDSI output count, and what each path puts on its network (the camera's PRes on POWERLINK, the vision PC's
   Modbus/TCP exchanges);
 * CPU: the orchestrator's samples of every appliance's process tree;
 * the algorithms' own cost, apart from each appliance's bus, POWERLINK or Modbus work: thread
@@ -205,7 +205,8 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
         else {},
         "panel": {k: panel.get("loop", {}).get(k) for k in (
             "samples_used", "stale_cycles", "no_data_cycles", "out_of_workspace")},
-        "raw_events_per_s": score.get("raw_events", 0) / wall,
+        "raw_events_per_s": score.get("raw_events", 0) / float(score.get("sensor_output_s")
+                                                              or wall),
         "settle_s": settle_s,
     }
     return report, {"truth": truth, "t": t, "err": err, "latency_ms": lat,

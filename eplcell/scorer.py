@@ -2,7 +2,9 @@
 
 It runs beside the cell (in the plant's namespace when the cell runs in namespaces) and records,
 from zenoh, what the physical world did: the ball and the robot's TCP (truth, 1 kHz), and how
-much each sensor put out (events and frames: sample counts and bytes, not decoded). On SIGTERM
+much each sensor put out (the plant's own cumulative counts of event and frame messages and
+bytes, `cell/plant/sensor_output` at 10 Hz: taking every frame only to count it cost the
+scorer a tenth of a core and the plant a second copy of 20 MB/s). On SIGTERM
 it writes ``score.npz`` (the trajectories) and ``score.json`` (counts and rates) into the run
 folder; :mod:`eplcell.report` joins them with the nodes' own figures.
 """
@@ -34,12 +36,14 @@ class Scorer:
         self.n_events = 0
         self.malformed = 0
         self.t_start_ns = now_ns()
+        #: the first and the latest sensor-output record heard: the rates are their difference
+        self.output_first: np.void | None = None
+        self.output_last: np.void | None = None
         self.session = bus.open_session(listen=[], connect=connect)
-        schema = bus.SCHEMAS[bus.Key.TRUTH]
         self._subs = [
-            bus.subscribe(self.session, bus.Key.TRUTH, self._on_truth(schema)),
-            bus.subscribe(self.session, bus.Key.EVENTS, self._on_size("events")),
-            bus.subscribe(self.session, bus.Key.FRAMES, self._on_size("frames")),
+            bus.subscribe(self.session, bus.Key.TRUTH, self._on_truth(bus.SCHEMAS[bus.Key.TRUTH])),
+            bus.subscribe(self.session, bus.Key.SENSOR_OUTPUT,
+                          self._on_output(bus.SCHEMAS[bus.Key.SENSOR_OUTPUT])),
         ]
 
     def _on_truth(self, schema):
@@ -57,32 +61,50 @@ class Scorer:
                 s[1] += len(raw)
         return cb
 
-    def _on_size(self, name: str):
+    def _on_output(self, schema):
         def cb(sample) -> None:
-            n = len(sample.payload)
+            try:
+                rec = bus.decode(schema, bytes(sample.payload.to_bytes()))["output"]
+            except (bus.PayloadError, KeyError):
+                self.malformed += 1
+                return
+            if len(rec) != 1:
+                self.malformed += 1
+                return
             with self._lock:
-                s = self.sizes[name]
-                s[0] += 1
-                s[1] += n
-                if name == "events":
-                    # events are EVENT_DTYPE records after the header and one shape word
-                    self.n_events += max(0, (n - bus.HEADER_SIZE - 4) // 13)
+                if self.output_first is None:
+                    self.output_first = rec[0].copy()
+                self.output_last = rec[0].copy()
         return cb
+
+    def sensor_output(self) -> tuple[dict[str, list[int]], int, float]:
+        """Messages and bytes per sensor stream, events, and the seconds they span: between the
+        first and the latest sensor-output record heard (zero without two of them)."""
+        a, b = self.output_first, self.output_last
+        if a is None or b is None or b["t_ns"] <= a["t_ns"]:
+            return {"events": [0, 0], "frames": [0, 0]}, 0, 0.0
+        d = {k: int(b[k]) - int(a[k]) for k in bus.SENSOR_OUTPUT_DTYPE.names if k != "t_ns"}
+        return ({"events": [d["event_messages"], d["event_bytes"]],
+                 "frames": [d["frame_messages"], d["frame_bytes"]]},
+                d["events"], (int(b["t_ns"]) - int(a["t_ns"])) / 1e9)
 
     def write(self, run_dir: Path) -> None:
         with self._lock:
             truth = (np.concatenate(self.truth) if self.truth
                      else np.zeros(0, dtype=bus.TRUTH_DTYPE))
             sizes = {k: list(v) for k, v in self.sizes.items()}
-            n_events = self.n_events
+            output, n_events, span = self.sensor_output()
         wall = (now_ns() - self.t_start_ns) / 1e9
+        rates = {k: v[1] / span for k, v in output.items()} if span else {}
+        rates["truth"] = sizes["truth"][1] / wall
+        sizes.update(output)
         # uncompressed: an hour of 1 kHz truth (~200 MB) is written in about a second, where
         # compressing it outlasted the cell's 10 s stop budget and the score was lost
         np.savez(run_dir / "score.npz", truth=truth)
         (run_dir / "score.json").write_text(json.dumps({
             "wall_s": wall, "truth_records": int(truth.size), "messages": sizes,
             "raw_events": n_events, "malformed": self.malformed,
-            "rates_bytes_per_s": {k: v[1] / wall for k, v in sizes.items()},
+            "sensor_output_s": span, "rates_bytes_per_s": rates,
         }, indent=1))
 
     def live(self, window_s: float = 1.0) -> dict:

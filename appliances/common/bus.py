@@ -65,6 +65,7 @@ class Key:
     ANGLES = "cell/drive/angles"  # motor angles published by cn_drive
     OUTPUTS = "cell/io/outputs"  # valve and light outputs published by cn_io
     STO_WIRE = "cell/safety/relay"  # cn_io's safety relay -> cn_drive's STO input (a wire)
+    SENSOR_OUTPUT = "cell/plant/sensor_output"  # what the plant's sensors put out so far (10 Hz)
 
 
 # --- record layouts ------------------------------------------------------------------------------
@@ -116,6 +117,14 @@ BUTTONS_DTYPE = np.dtype([("t_ns", "<i8"), ("estop_cabinet", "u1"), ("estop_robo
 #: user -> plant: one press or release
 BUTTON_CMD_DTYPE = np.dtype([("t_ns", "<i8"), ("button", "u1"), ("pressed", "u1")])
 
+#: the plant's sensors' output since it started, cumulative: a reader takes rates from two records
+#: (the scorer reports data rates from it instead of receiving every frame and event batch)
+SENSOR_OUTPUT_DTYPE = np.dtype([
+    ("t_ns", "<i8"),
+    ("event_messages", "<u8"), ("events", "<u8"), ("event_bytes", "<u8"),
+    ("frame_messages", "<u8"), ("frame_bytes", "<u8"),
+])
+
 
 @dataclass(frozen=True, slots=True)
 class ArraySpec:
@@ -143,6 +152,7 @@ SCHEMAS: dict[str, Schema] = {s.key: s for s in (
     Schema(Key.BUTTONS, 7, (ArraySpec("buttons", BUTTONS_DTYPE),)),
     Schema(Key.BUTTON_CMD, 8, (ArraySpec("cmd", BUTTON_CMD_DTYPE),)),
     Schema(Key.STO_WIRE, 9, (ArraySpec("relay", STO_WIRE_DTYPE),)),
+    Schema(Key.SENSOR_OUTPUT, 10, (ArraySpec("output", SENSOR_OUTPUT_DTYPE),)),
 )}
 
 
@@ -258,9 +268,32 @@ def open_session(listen: Sequence[str] | None = None, connect: Sequence[str] = (
     return zenoh.open(make_config(listen, connect, mode))
 
 
+#: how long the plant's put may wait for room in a link's queue before zenoh drops the message
+#: (zenoh's defaults: 1 ms per message, up to 50 ms for a fragmented one such as a 300 kB frame)
+PLANT_WAIT_BEFORE_DROP_US = 50
+PLANT_WAIT_BEFORE_DROP_FRAGMENTS_US = 500
+#: batches queued per link for data priority (zenoh's default 2: less than one frame)
+PLANT_DATA_QUEUE_BATCHES = 8
+
+
 def plant_session(listen: Sequence[str] = (PLANT_ENDPOINT,), connect: Sequence[str] = ()) -> object:
-    """The plant's session: it listens where everybody else connects."""
-    return open_session(listen=listen, connect=connect)
+    """The plant's session: it listens where everybody else connects.
+
+    The world never waits for a reader: with zenoh's defaults a frame put waited up to 50 ms
+    whenever one subscriber's link was full (a vision PC starved of CPU stops reading), the
+    plant's clock fell 1-2 s behind real time, and every sensor stamp aged with it
+    (docs/BENCHMARKS.md, whole cell). A slow reader now loses frames, as a real camera's
+    saturated link would, and the plant keeps its tick.
+    """
+    import zenoh
+
+    conf = make_config(listen, connect)
+    drop = "transport/link/tx/queue/congestion_control/drop/"
+    conf.insert_json5(drop + "wait_before_drop", str(PLANT_WAIT_BEFORE_DROP_US))
+    conf.insert_json5(drop + "max_wait_before_drop_fragments",
+                      str(PLANT_WAIT_BEFORE_DROP_FRAGMENTS_US))
+    conf.insert_json5("transport/link/tx/queue/size/data", str(PLANT_DATA_QUEUE_BATCHES))
+    return zenoh.open(conf)
 
 
 def client_session(connect: Sequence[str] = (PLANT_ENDPOINT,), listen: Sequence[str] | None = None) -> object:
@@ -284,6 +317,7 @@ class BusPublisher:
         self.schema = SCHEMAS[key]
         self.key = key
         self.seq = 0
+        self.sent_bytes = 0  # payload bytes put so far
         self.epoch = int.from_bytes(os.urandom(4), "little")
         self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                               express=express)
@@ -307,8 +341,10 @@ class BusPublisher:
             t_data_ns: int | None = None) -> int:
         """Encode and send; returns the sequence number used."""
         seq = self.seq
-        self._pub.put(encode(self.schema, arrays, seq=seq, epoch=self.epoch, t_data_ns=t_data_ns))
+        payload = encode(self.schema, arrays, seq=seq, epoch=self.epoch, t_data_ns=t_data_ns)
+        self._pub.put(payload)
         self.seq += 1
+        self.sent_bytes += len(payload)
         return seq
 
     def buffer(self, *shapes: tuple[int, ...]) -> PayloadBuffer:
@@ -320,8 +356,10 @@ class BusPublisher:
         """Send what a producer wrote into ``buf`` (the first ``count`` records of a one-array
         schema, all of it by default); the same bytes as :meth:`put` of those arrays."""
         seq = self.seq
-        self._pub.put(buf.finish(count, seq=seq, epoch=self.epoch, t_data_ns=t_data_ns))
+        payload = buf.finish(count, seq=seq, epoch=self.epoch, t_data_ns=t_data_ns)
+        self._pub.put(payload)
         self.seq += 1
+        self.sent_bytes += len(payload)
         return seq
 
     def close(self) -> None:

@@ -4,7 +4,8 @@ Inputs: `cell/io/outputs` (valves, light), `cell/drive/angles` (robot) and `cell
 (a user pressing E-stops / reset), polled once per tick from zenoh channels (inputs.py), so no
 Python runs on zenoh's threads and the simulation stays single-threaded and repeatable.
 Outputs: every tick's events and labels, each finished frame, the ground truth (10 records per
-message, i.e. 100 messages/s) and the button states (on change and at 10 Hz).
+message, i.e. 100 messages/s), the button states (on change and at 10 Hz) and, at 10 Hz, the
+sensors' output so far (`cell/plant/sensor_output`: messages, events and bytes, for data rates).
 
 Lean by construction (the plant is the world, not a device: it must not eat the cell's CPU):
 - the tick writes events, labels and truth straight into the payloads that are published
@@ -50,6 +51,7 @@ class ProcessStats:
     ticks: int = 0
     late_ticks: int = 0  # ticks finished after their deadline (+1 ms slack)
     max_lag_ms: float = 0.0
+    max_lag_at_s: float = 0.0  # plant time of that tick (a stall at start-up or mid-run?)
     events: int = 0
     frames: int = 0
     outputs_received: int = 0
@@ -114,6 +116,8 @@ class PlantProcess:
         self.pub_frames = bus.BusPublisher(session, Key.FRAMES)
         self.pub_truth = bus.BusPublisher(session, Key.TRUTH)
         self.pub_buttons = bus.BusPublisher(session, Key.BUTTONS)
+        self.pub_output = bus.BusPublisher(session, Key.SENSOR_OUTPUT)
+        self._output = np.zeros(1, bus.SENSOR_OUTPUT_DTYPE)
         self.inputs = PolledInputs(session)
         self._payloads = _Payloads(self)
 
@@ -138,6 +142,14 @@ class PlantProcess:
         if self.pub_labels.matching:
             self.pub_labels.put([self.replay.labels(len(ev))], t_data_ns=t1_ns)
         return len(ev)
+
+    def _publish_output(self, t_ns: int) -> None:
+        """The sensors' output so far (cumulative), for whoever reports data rates: counted
+        here, where it is produced, so no reader has to take every frame just to count it."""
+        o, ev, fr = self._output, self.pub_events, self.pub_frames
+        o["t_ns"], o["event_messages"], o["events"] = t_ns, ev.seq, self.stats.events
+        o["event_bytes"], o["frame_messages"], o["frame_bytes"] = ev.sent_bytes, fr.seq, fr.sent_bytes
+        self.pub_output.put([o], t_data_ns=t_ns)
 
     def _sync_stats(self) -> None:
         s, i = self.stats, self.inputs.stats
@@ -179,6 +191,7 @@ class PlantProcess:
                         st.late_ticks += 1
                     if lag > st.max_lag_ms * 1e6:
                         st.max_lag_ms = lag / 1e6
+                        st.max_lag_at_s = st.ticks * plant.config.tick_s
                 else:
                     time.sleep(-lag / 1e9)
                 n, t1 = tick.n_events, tick.t1_ns
@@ -205,6 +218,8 @@ class PlantProcess:
                 if changed or st.ticks % buttons_every == 0:
                     self._publish_buttons(t1)
                     self._sync_stats()
+                    if not changed:
+                        self._publish_output(t1)
         finally:
             gc.unfreeze()
             self._sync_stats()
@@ -212,7 +227,8 @@ class PlantProcess:
 
     def close(self) -> None:
         self.inputs.close()
-        for p in (self.pub_events, self.pub_labels, self.pub_frames, self.pub_truth, self.pub_buttons):
+        for p in (self.pub_events, self.pub_labels, self.pub_frames, self.pub_truth, self.pub_buttons,
+                  self.pub_output):
             p.close()
 
 

@@ -32,3 +32,47 @@ def test_live_error_covers_the_last_second_only():
     nan["tcp_x_mm"] = np.nan  # the robot not yet reported: no figure rather than a wrong one
     sc.truth = [nan]
     assert sc.live() == {}
+
+
+def test_data_rates_come_from_the_plants_own_counts(tmp_path) -> None:
+    """The scorer reports the sensors' rates from the plant's cumulative sensor-output records
+    (it no longer receives the frames): the difference of the first and the last heard, over
+    the time between them; a malformed record is counted and dropped."""
+    import json
+    import time
+
+    from tests.helpers import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant = bus.open_session(listen=[endpoint])
+    try:
+        sc = Scorer([endpoint])
+        try:
+            pub = bus.BusPublisher(plant, bus.Key.SENSOR_OUTPUT)
+            deadline = time.monotonic() + 20
+            while not pub.matching and time.monotonic() < deadline:
+                time.sleep(0.05)
+            rec = np.zeros(1, bus.SENSOR_OUTPUT_DTYPE)
+            for k, t_s in enumerate((10.0, 10.5, 12.0)):  # 2 s between the first and the last
+                rec["t_ns"] = int(t_s * 1e9)
+                rec["event_messages"], rec["events"] = 5 + 2000 * k, 100 + 30_000 * k
+                rec["event_bytes"] = 7 + 400_000 * k
+                rec["frame_messages"], rec["frame_bytes"] = 1 + 128 * k, 3 + 40_000_000 * k
+                pub.put([rec])
+            plant.put(bus.Key.SENSOR_OUTPUT, b"garbage")
+            deadline = time.monotonic() + 10
+            while (sc.output_last is None or sc.output_last["t_ns"] != int(12e9)
+                   or sc.malformed == 0) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            sc.write(tmp_path)
+        finally:
+            sc.close()
+    finally:
+        plant.close()
+    score = json.loads((tmp_path / "score.json").read_text())
+    assert score["sensor_output_s"] == 2.0 and score["malformed"] == 1
+    assert score["raw_events"] == 60_000
+    assert score["messages"]["events"] == [4000, 800_000]
+    assert score["messages"]["frames"] == [256, 80_000_000]
+    assert score["rates_bytes_per_s"]["events"] == 400_000
+    assert score["rates_bytes_per_s"]["frames"] == 40_000_000
