@@ -71,7 +71,7 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
         from epl.runtime.realtime import apply_realtime
 
         click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
-    session = bus.open_session(listen=listen, connect=connect)
+    session = bus.plant_session(listen=listen, connect=connect)
     plant = Plant(seed=seed, config=PlantConfig(frames=frames, light_on=light), t0_ns=now_ns())
     proc = PlantProcess(plant, session, replay=replay)
     signal.signal(signal.SIGTERM, lambda *_: proc.stop.set())
