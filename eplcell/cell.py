@@ -31,9 +31,19 @@ from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, N
 #: one machine the world (the plant: it must keep real time, or every sensor stamp ages) and
 #: the POWERLINK nodes get the larger share, the vision PC (a PC that falls behind drops
 #: frames, as a real one would) the normal one. (`--rt` goes further: SCHED_FIFO for the
-#: nodes.) Negative values need root; without it they are not applied.
+#: nodes.) Negative values need root; without it the same differences are kept from 0 up
+#: (nodes and plant 0, vision PC +10): at all 0, the vision PC's 20 % of a core came out of the
+#: nodes' share and a user's cell dropped its CNs at 2 ms (docs/BENCHMARKS.md, without root).
 NICENESS: dict[str, int] = {"mn_panel": -10, "cn_camera": -10, "cn_drive": -10, "cn_io": -10,
                             "plant": -10, "vision_pc": 0}
+#: the self-score recorder: a measurement, never ahead of what it measures
+SCORER_NICE = 10
+
+
+def niceness(name: str, privileged: bool) -> int:
+    """The nice value an appliance starts with (see NICENESS)."""
+    nice = NICENESS.get(name, 0)
+    return nice if privileged else nice - min(NICENESS.values())
 
 
 @dataclass
@@ -230,8 +240,8 @@ class Cell:
     def _start_scorer(self) -> None:
         """The self-score recorder beside the plant (in its namespace, where zenoh reaches)."""
         ep = self.settings["plant"].zenoh_listen[0]
-        cmd = [sys.executable, "-m", "eplcell.scorer", "--connect", ep, "--run-dir",
-               str(self.run_dir)]
+        cmd = ["nice", "-n", str(SCORER_NICE), sys.executable, "-m", "eplcell.scorer",
+               "--connect", ep, "--run-dir", str(self.run_dir)]
         with open(self.run_dir / "scorer.log", "ab") as logf:
             if self.segment is not None:
                 self._scorer = self.segment.popen("plant", cmd, stdout=logf,
@@ -265,7 +275,7 @@ class Cell:
         log_path = self.folder.log(name)
         cmd = self._argv(name)
         privileged = os.geteuid() == 0 and not sandbox.inside()
-        nice = NICENESS.get(name, 0) if privileged else max(0, NICENESS.get(name, 0))
+        nice = niceness(name, privileged)
         if nice:
             cmd = ["nice", "-n", str(nice), *cmd]
         with open(log_path, "ab") as logf:
