@@ -6,8 +6,9 @@ its application object. Its ``__main__.py`` is that declaration and one call, ``
 :func:`run_cn_appliance` does the rest, the same for every CN:
 
 1. the shared options (appliances.common.node_cli): node, CN, zenoh;
-2. the process set-up (logging, GIL switch interval, real-time), then the declaration's
-   ``prepare`` (e.g. compiling kernels before the first cycle, not in it);
+2. the process set-up (logging, GIL switch interval), the declaration's ``prepare`` (e.g.
+   compiling kernels before the first cycle, not in it), then real time (with --rt), so the
+   start-up work never runs above the plant;
 3. the dictionary, with the cycle and loss threshold of the command line;
 4. the zenoh session, the node's port and its device (epl.device.CnDevice);
 5. the application, made by the factory from a :class:`CnContext`, attached to the device
@@ -119,9 +120,11 @@ def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOpt
                      own: dict[str, object] | None = None) -> None:
     """Start the appliance's node with its application, run it, close everything (module doc).
     ``own``: the values of the appliance's own options (:attr:`CnAppliance.own_options`)."""
-    options.setup_process()
+    # the start-up work before real time, so it never starves the plant or the other nodes
+    options.setup_process(realtime=False)
     if appliance.prepare is not None:
         appliance.prepare()
+    options.enter_realtime()  # before zenoh starts its threads: they inherit the policy
     od = appliance.dictionary()
     options.configure(od)
     if appliance.power_up is not None:

@@ -91,11 +91,19 @@ class NodeOptions:
         names = [f.name for f in dataclasses.fields(cls)]
         return cls(**{n: given[n] if n in given else kwargs.pop(n) for n in names})
 
-    def setup_process(self) -> None:
-        """The set-up every node process shares (epl.runtime.process.setup_process)."""
+    def setup_process(self, *, realtime: bool = True) -> None:
+        """The set-up every node process shares (epl.runtime.process.setup_process);
+        ``realtime=False`` leaves real time for :meth:`enter_realtime`, after start-up work."""
         from epl.runtime.process import setup_process  # the plant and the PC need only endpoints
 
-        setup_process(self.log_level, self.rt, self.cpu)
+        setup_process(self.log_level, self.rt and realtime, self.cpu)
+
+    def enter_realtime(self) -> None:
+        """With --rt: real time now (epl.runtime.process.enter_realtime)."""
+        if self.rt:
+            from epl.runtime.process import enter_realtime
+
+            enter_realtime(self.cpu)
 
     def transport(self, node_id: int, members: tuple[int, ...],
                   cross_traffic: bool = False) -> Transport:

@@ -103,7 +103,16 @@ def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
     # would wait that long. 100 µs bounds the wait at a small cost to the side threads.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     if rt:
-        log.info("%s", apply_realtime(cpu=cpu))
+        enter_realtime(cpu)
+
+
+def enter_realtime(cpu: int | None) -> None:
+    """SCHED_FIFO, mlockall, cpu_dma_latency (epl.runtime.realtime), logged. A process with
+    heavy start-up work (compiling or loading kernels) enters it after that work: at FIFO 80 the
+    camera's 1-2 s of numba cache loading starved the plant (FIFO 70), which fell up to 2 s
+    behind real time and did not catch up in a loaded cell (docs/BENCHMARKS.md, "The plant's
+    stalls")."""
+    log.info("%s", apply_realtime(cpu=cpu))
 
 
 def profiled(fn: Callable[[], None]) -> None:
