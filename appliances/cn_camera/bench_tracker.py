@@ -8,10 +8,10 @@ tracker is measured:
 - paper: LDSI (a preset) -> the paper's tracker (every window, the winner's address);
 - + mask: the hot-pixel mask in front of LDSI;
 - + gate: and the neighbour gate (no position from a window of noise);
-- + centroid: and the centroid (the node's default, Tracker_Mode_U8 = 0);
+- + centroid: and the centroid (Tracker_Mode_U8 = 0 with the other entries at their defaults);
 - fresh: the fresh mode (sliding window bounded in count and time, recency weights), centroid;
-- fresh + fit: and the circle fit with its still-ball seed (Tracker_Mode_U8 = 1, the other OD
-  entries at their defaults).
+- fresh + fit: and the circle fit with its still-ball seed (the node's default: Tracker_Mode_U8 =
+  1, the other OD entries at their defaults).
 
 Per variant: LDSI output events; positions; positions per second while the ball is still (speed
 below 5 mm/s: the event camera sees nothing then, so a new position is noise); the error of the

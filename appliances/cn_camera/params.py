@@ -15,7 +15,7 @@ TRACKER_LIMITS), so the dictionary refuses an out-of-range write with the DS 301
     0x2024  Tracker_Centroid_U8     px: position = mean of the window's events this near the winner
     0x2025  HotPixel_LearnMs_U16    ms the mask learns after start (a write learns again)
     0x2026  HotPixel_MinHz_U16      Hz: a pixel firing this often while learning is masked
-    0x2027  Tracker_Mode_U8         0: the paper's consecutive windows (default); 1: fresh events
+    0x2027  Tracker_Mode_U8         0: the paper's consecutive windows; 1: fresh events (default)
     0x2028  Tracker_MaxAge_U32      µs, fresh mode: events this much older than the newest leave
     0x2029  Tracker_Recency_U32     µs, fresh mode: an event's weight is exp(−age / this)
     0x202A  Tracker_BallRadius16_U8 1/16 px, fresh mode: radius of the circle fitted (0: none)

@@ -75,7 +75,9 @@ class TrackerParams:
     centroid: int = param(12, 0, 63, "position = mean of the events this near the winner "
                                      "(0: the winner's address; fresh mode with a circle: at "
                                      "least the ball's diameter + 3)", "px")
-    mode: int = param(0, 0, 1, "0: the paper's consecutive windows; 1: fresh events (sliding, "
+    # 1 since `eplcell compare --trackers fresh,paper` (docs/BENCHMARKS.md, "Event path"): the
+    # fresh tracker had the lower latency, moving and still-ball error at every speed
+    mode: int = param(1, 0, 1, "0: the paper's consecutive windows; 1: fresh events (sliding, "
                                "bounded in time, circle fit)")
     max_age_us: int = param(50_000, 1_000, 10_000_000, "fresh mode: oldest event in the window, "
                                                        "relative to the newest", "us")

@@ -127,7 +127,7 @@ def _default_run_dir() -> str:
               help="foreign CNs on the segment: N, N=any (no identity check), "
                    "N=VENDOR:PRODUCT; each gets a host (namespace) of its own, see docs/interop.md")
 @click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
-              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: paper]")
+              help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: fresh]")
 @click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
               default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
                                  "3.1 / 2.0, .npz ...), replayed by the plant in real time")

@@ -117,9 +117,10 @@ def rim(cx: float, cy: float, r: float, angles, t0: int, dt: int = 50) -> np.nda
     return _spaced(pts, t0, dt)
 
 
-def test_the_defaults_keep_the_papers_windows_until_compare_shows_otherwise():
-    p = TrackerParams()
-    assert p.mode == 0 and p.ball_radius16 == 100 and p.min_neighbours == 3
+def test_the_node_defaults_to_the_fresh_tracker_and_the_papers_stays_selectable():
+    p = TrackerParams()  # the dictionary's defaults: fresh, since eplcell compare showed it better
+    assert p.mode == 1 and p.ball_radius16 == 100 and p.min_neighbours == 3
+    assert p.replace(mode=0).mode == 0  # Tracker_Mode_U8 = 0: the paper's windows
     assert Tracker().params.mode == 0  # by its arguments: the paper's tracker
 
 
