@@ -279,11 +279,11 @@ PLANT_DATA_QUEUE_BATCHES = 8
 def plant_session(listen: Sequence[str] = (PLANT_ENDPOINT,), connect: Sequence[str] = ()) -> object:
     """The plant's session: it listens where everybody else connects.
 
-    The world never waits for a reader: with zenoh's defaults a frame put waited up to 50 ms
-    whenever one subscriber's link was full (a vision PC starved of CPU stops reading), the
-    plant's clock fell 1-2 s behind real time, and every sensor stamp aged with it
-    (docs/BENCHMARKS.md, whole cell). A slow reader now loses frames, as a real camera's
-    saturated link would, and the plant keeps its tick.
+    The world never waits for a reader: with zenoh's defaults a frame put could wait up to
+    50 ms whenever a subscriber's link was full (a vision PC starved of CPU stops reading), and
+    the plant's tick, with every sensor stamp after it, waited too (docs/BENCHMARKS.md, "The
+    plant's stalls"). A slow reader now loses frames, as a real camera's saturated link would,
+    and the plant keeps its tick.
     """
     import zenoh
 
