@@ -160,10 +160,16 @@ def gone(pid: int) -> bool:
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_removed_when_the_user_process_is_signalled(signum):
     # default dispositions in the user's process: under nohup (or any parent that ignores
-    # SIGHUP) an ignored SIGHUP is inherited, and a program rightly keeps ignoring it
+    # SIGHUP) an ignored SIGHUP is inherited, and a program rightly keeps ignoring it; a shell
+    # without job control starts its background jobs with SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler
+    def default_dispositions() -> None:
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     user = subprocess.Popen(
         [sys.executable, "-c", USER, "epltsig"], cwd=ROOT, stdout=subprocess.PIPE, text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
+        preexec_fn=default_dispositions,
     )
     try:
         run_id, sleeper = user.stdout.readline().split()
