@@ -2,6 +2,7 @@
 counts from sequence numbers, the generic layout and malformed payloads."""
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -9,6 +10,23 @@ import pytest
 
 from appliances.common import bus
 from appliances.plant.inputs import PolledInputs
+
+@contextlib.contextmanager
+def _wired(endpoint: str):
+    """The plant's PolledInputs on one session; the other session with the drive's, the I/O
+    node's and a user's publishers on it."""
+    a = bus.open_session(listen=[endpoint])
+    b = bus.open_session(listen=[], connect=[endpoint])
+    try:
+        inp = PolledInputs(a)
+        yield (inp, b, bus.RecordPublisher(b, bus.Key.ANGLES, "<qdd"),
+               bus.RecordPublisher(b, bus.Key.OUTPUTS, "<qBB"),
+               bus.BusPublisher(b, bus.Key.BUTTON_CMD))
+        inp.close()
+    finally:
+        b.close()
+        a.close()
+
 
 
 def _wait(fn, timeout: float = 20.0):
@@ -23,13 +41,7 @@ def _wait(fn, timeout: float = 20.0):
 
 @pytest.mark.timeout(90)
 def test_polled_inputs(endpoint: str) -> None:
-    a = bus.open_session(listen=[endpoint])
-    b = bus.open_session(listen=[], connect=[endpoint])
-    try:
-        inp = PolledInputs(a)
-        angles = bus.RecordPublisher(b, bus.Key.ANGLES, "<qdd")
-        outputs = bus.RecordPublisher(b, bus.Key.OUTPUTS, "<qBB")
-        cmds = bus.BusPublisher(b, bus.Key.BUTTON_CMD)
+    with _wired(endpoint) as (inp, b, angles, outputs, cmds):
         assert inp.angles() is None and inp.outputs() is None and inp.buttons() == []
         assert _wait(lambda: angles.matching and outputs.matching and cmds.matching)
         # the drive's stream: only the newest is taken, all are counted
@@ -57,10 +69,6 @@ def test_polled_inputs(endpoint: str) -> None:
         assert _wait(lambda: inp.buttons()) == [(int(bus.Button.ESTOP_ROBOT), True),
                                                (int(bus.Button.RESET), False)]
         assert (inp.stats.button_cmds, inp.stats.bad_button_cmds) == (2, 1)
-        inp.close()
-    finally:
-        b.close()
-        a.close()
 
 
 class _Recorder:
@@ -79,13 +87,7 @@ class _Recorder:
 
 @pytest.mark.timeout(60)
 def test_apply_hands_everything_to_the_plant(endpoint: str) -> None:
-    a = bus.open_session(listen=[endpoint])
-    b = bus.open_session(listen=[], connect=[endpoint])
-    try:
-        inp = PolledInputs(a)
-        angles = bus.RecordPublisher(b, bus.Key.ANGLES, "<qdd")
-        outputs = bus.RecordPublisher(b, bus.Key.OUTPUTS, "<qBB")
-        cmds = bus.BusPublisher(b, bus.Key.BUTTON_CMD)
+    with _wired(endpoint) as (inp, b, angles, outputs, cmds):
         assert _wait(lambda: angles.matching and outputs.matching and cmds.matching)
         plant = _Recorder()
         assert inp.apply(plant) is False and plant.calls == []
@@ -100,7 +102,3 @@ def test_apply_hands_everything_to_the_plant(endpoint: str) -> None:
         assert ("outputs", 0x11, True) in plant.calls and ("angles", 0.5, 0.75) in plant.calls
         assert [c for c in plant.calls if c[0] == "button"] == [
             ("button", int(bus.Button.RESET), True), ("button", int(bus.Button.RESET), False)]
-        inp.close()
-    finally:
-        b.close()
-        a.close()
