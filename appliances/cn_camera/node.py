@@ -44,7 +44,7 @@ from appliances.cn_camera.process_data import (
     VALID,
 )
 from appliances.cn_camera.hotpixel import HotPixelMask
-from appliances.cn_camera.tracker import Tracker
+from appliances.cn_camera.tracker import Tracker, TrackerParams
 from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
@@ -429,20 +429,32 @@ def _ring_stats(ring: np.ndarray, total: int) -> dict[str, float]:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the LDSI and tracker kernels before the loop."""
+    """Compile (or load from numba's cache) every kernel a batch can reach, before the loop.
+
+    A kernel first compiled in the loop holds the node's thread for seconds (the fresh
+    tracker's four kernels take ~5 s on two cores): the CN misses its PReqs and the MN drops
+    it. So each path runs here once on a batch that reaches its kernel (the fresh tracker
+    returns early on an empty batch), for both tracker modes and both kinds of input.
+    """
     ldsi_warm_up()
-    ev = np.zeros(4, dtype=EVENT_DTYPE)
-    ev["x"], ev["y"], ev["t"] = 3, 3, np.arange(4)
+    ev = np.zeros(16, dtype=EVENT_DTYPE)
+    ev["x"], ev["y"], ev["t"] = 3 + np.arange(16) % 3, 3 + np.arange(16) // 6, np.arange(16)
     # batches decoded from zenoh are read-only views of the payload: numba compiles (and
     # caches) a separate specialisation for those, which would stall the first real batch
     frozen = np.frombuffer(ev.tobytes(), dtype=EVENT_DTYPE)
     filt = Ldsi(width=8, height=8)
     filt.process(ev)
     filt.process(frozen)
-    Tracker(window=2).positions(filt.process(frozen))
-    Tracker(window=2).positions(frozen)
+    for mode in (0, 1):  # the paper's windows, the fresh events (the node's default)
+        params = TrackerParams(window=2, radius=1, min_neighbours=1, mode=mode)
+        for batch in (ev, frozen, filt.process(frozen)):
+            Tracker(params=params, width=8, height=8).positions(batch)
     for batch in (ev, frozen):  # the hot-pixel mask's two kernels, learning then masking
         mask = HotPixelMask(8, 8, learn_ms=1)
+        mask(batch)
+        late = batch.copy()
+        late["t"] += 10_000
+        mask(late)
         mask(batch)
         late = batch.copy()
         late["t"] += 10_000

@@ -1,0 +1,52 @@
+"""warm_up leaves nothing to compile: after it, a real stream through the camera's application
+(hot-pixel mask, LDSI, the tracker in either mode) adds no numba specialisation. A kernel first
+compiled inside the loop holds the node's thread for seconds and gets the CN dropped (seen with
+the fresh tracker, which warm_up once missed; a plain user's first run compiled it live)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from tests.helpers import ROOT
+
+# in a fresh interpreter: specialisations that other tests compiled in this one would hide a miss
+PROBE = textwrap.dedent("""
+    import json, sys
+    import numba
+    from appliances.cn_camera import hotpixel, ldsi, node, tracker
+    from appliances.cn_camera import process_data as pd
+    from tests.cn_camera_node.helpers import samples, scene
+
+    def signatures():
+        out = {}
+        for mod in (hotpixel, ldsi, tracker):
+            for name, fn in vars(mod).items():
+                if isinstance(fn, numba.core.registry.CPUDispatcher):
+                    out[f"{mod.__name__}.{name}"] = sorted(map(str, fn.signatures))
+        return out
+
+    node.warm_up()
+    warm = signatures()
+    msgs = samples(scene(duration_s=0.3, seed=5).events)
+    for mode in (0, 1):
+        app = node.CameraApp(pd.object_dictionary())
+        app.tracker.set_params(mode=mode)
+        for m in msgs:
+            app.process(m["events"])
+        assert app.counters.positions, f"mode {mode}: the stream gave no position"
+    after = signatures()
+    json.dump({k: v for k, v in after.items() if v != warm.get(k)}, sys.stdout)
+""")
+
+
+@pytest.mark.timeout(300)
+def test_nothing_compiles_after_warm_up() -> None:
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                       cwd=ROOT, timeout=280)
+    assert r.returncode == 0, r.stderr[-2000:]
+    compiled_late = json.loads(r.stdout)
+    assert compiled_late == {}, compiled_late
