@@ -46,6 +46,27 @@ def niceness(name: str, privileged: bool) -> int:
     return nice if privileged else nice - min(NICENESS.values())
 
 
+def set_autogroup_nice(pid: int, nice: int) -> bool:
+    """Give the session ``pid`` leads the nice value its process has.
+
+    Each appliance runs in a session of its own, and with autogroups on (sched(7),
+    /proc/sys/kernel/sched_autogroup_enabled, the default on desktop kernels) each session is
+    a scheduling group: CPU is shared between the groups by the group's nice, and a process's
+    own nice only counts inside its group. Without this, ``nice -n 10`` left the vision PC
+    and the scorer level with the POWERLINK nodes. Without CAP_SYS_ADMIN the kernel takes one
+    such change per 100 ms (EAGAIN otherwise), hence the retries.
+    """
+    for _ in range(4):
+        try:
+            Path(f"/proc/{pid}/autogroup").write_text(f"{nice}\n")
+            return True
+        except BlockingIOError:
+            time.sleep(0.11)
+        except OSError:  # no autogroups in this kernel, or not ours to change
+            return False
+    return False
+
+
 @dataclass
 class Topology:
     transport: str
@@ -249,6 +270,7 @@ class Cell:
             else:
                 self._scorer = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
                                                 env=child_env(), start_new_session=True)
+        set_autogroup_nice(self._scorer.pid, SCORER_NICE)
 
     def _cpu_times(self) -> dict[str, float]:
         import psutil
@@ -286,6 +308,8 @@ class Cell:
             else:
                 p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True)
+        if nice:
+            set_autogroup_nice(p.pid, nice)
         self.procs[name] = Proc(name, p, log_path, self.folder.status_file(name))
         nid = APPLIANCES[name]
         netns = (self.segment.netns_name(nid if nid is not None else name)

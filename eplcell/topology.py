@@ -17,6 +17,8 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from epl.profiles import CELL_PRES_TIMEOUT_NS
+
 #: every appliance: name -> POWERLINK node ID, or None for a plain IP host
 APPLIANCES: dict[str, int | None] = {
     "plant": None, "cn_camera": 1, "cn_drive": 2, "cn_io": 3, "vision_pc": None,
@@ -139,6 +141,18 @@ def settings(names: tuple[str, ...], transport: str, segment: object | None,
     return out
 
 
+def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
+    """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's 400 µs.
+
+    Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
+    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 400 µs the MN counted 10-30 % of the
+    camera's PRes as lost and dropped it every second or so (docs/BENCHMARKS.md, "Without
+    root"). There the timeout is 45 % of the cycle (400 µs to 1.2 ms): a late answer then
+    costs a skipped cycle, not a CN.
+    """
+    return None if rt else max(CELL_PRES_TIMEOUT_NS // 1000, min(1200, cycle_us * 45 // 100))
+
+
 def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys.executable
          ) -> list[str]:
     """The command line of one appliance (the same `python -m appliances.<name>` compose runs)."""
@@ -169,7 +183,9 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
         if opts.cdc or opts.foreign_cns:
             a += ["--cns", opts.panel_cns(tuple(APPLIANCES))]
         if opts.cdc:
-            a += ["--cdc", opts.cdc]
+            a += ["--cdc", opts.cdc]  # the CDC's own 0x1F92
+        elif (timeout := pres_timeout_us(opts.cycle_us, opts.rt)) is not None:
+            a += ["--pres-timeout-us", str(timeout)]
         if s.modbus_listen:
             host, port = s.modbus_listen.rsplit(":", 1)
             a += ["--modbus-host", host, "--modbus-port", port]

@@ -1,11 +1,19 @@
 """What `eplcell up` picks by itself: the cycle without --cycle-us, each appliance's nice value
+and autogroup, the MN's PRes timeout without real time, the nodes' fair-scheduler slice
 (docs/BENCHMARKS.md, whole cell and without root)."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
-from eplcell.cell import NICENESS, niceness
+from eplcell.cell import NICENESS, niceness, set_autogroup_nice
 from eplcell.commands.up import START_ORDER, default_cycle_us, parse_appliances
+from eplcell.topology import CellOptions, argv, pres_timeout_us, settings
+from tests.helpers import ROOT
 
 
 @pytest.mark.parametrize("cores, expected", [(1, 2000), (2, 2000), (3, 2000), (4, 1000), (16, 1000)])
@@ -24,3 +32,74 @@ def test_without_root_the_nice_values_keep_their_differences_from_zero_up() -> N
     assert min(unprivileged.values()) == 0  # nobody may go below 0 without CAP_SYS_NICE
     assert unprivileged["vision_pc"] - unprivileged["mn_panel"] == 10  # the nodes still ahead
     assert unprivileged["plant"] == unprivileged["cn_io"] == 0
+
+
+def _mn_argv(cycle_us: int, rt: bool, cdc: str | None = None) -> list[str]:
+    opts = CellOptions(cycle_us=cycle_us, rt=rt, cdc=cdc)
+    s = settings(("mn_panel",), "udp", None, opts)["mn_panel"]
+    return argv(s, opts, Path("/tmp/run"))
+
+
+@pytest.mark.parametrize("cycle_us, expected", [(500, 400), (1000, 450), (2000, 900),
+                                                 (4000, 1200), (20000, 1200)])
+def test_without_real_time_the_pres_timeout_widens_with_the_cycle(cycle_us: int,
+                                                                  expected: int) -> None:
+    assert pres_timeout_us(cycle_us, rt=False) == expected
+    a = _mn_argv(cycle_us, rt=False)
+    assert a[a.index("--pres-timeout-us") + 1] == str(expected)
+
+
+@pytest.mark.timeout(60)
+def test_with_real_time_or_a_cdc_the_pres_timeout_is_the_configured_one(tmp_path) -> None:
+    assert pres_timeout_us(2000, rt=True) is None
+    assert "--pres-timeout-us" not in _mn_argv(2000, rt=True)
+    cdc = tmp_path / "cell.cdc"  # a CDC carries its own 0x1F92: the user's, kept
+    subprocess.run([sys.executable, "-m", "eplcell", "cdc", "-o", str(cdc)], check=True,
+                   capture_output=True, timeout=50, cwd=ROOT)
+    assert "--pres-timeout-us" not in _mn_argv(2000, rt=False, cdc=str(cdc))
+
+
+def _autogroups_on() -> bool:
+    try:
+        return Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        return False
+
+
+@pytest.mark.timeout(20)
+def test_an_appliance_session_gets_its_nice_value_as_its_autogroups() -> None:
+    if not _autogroups_on():
+        pytest.skip("this kernel has no scheduler autogroups (sched(7))")
+    p = subprocess.Popen(["sleep", "10"], start_new_session=True)
+    try:
+        before = Path(f"/proc/{p.pid}/autogroup").read_text()
+        assert before.split()[-1] == "0", before
+        assert set_autogroup_nice(p.pid, 7)
+        after = Path(f"/proc/{p.pid}/autogroup").read_text()
+        assert after.split()[-2:] == ["nice", "7"], after
+    finally:
+        p.kill()
+        p.wait()
+    assert not set_autogroup_nice(p.pid, 7)  # gone: a failure to report, not to raise
+
+
+@pytest.mark.timeout(20)
+def test_a_node_thread_asks_for_the_shortest_fair_slice() -> None:
+    """In a fresh process (the slice is per thread): request, then read back sched_attr."""
+    probe = ("import ctypes, struct\n"
+             "from epl.runtime.realtime import request_short_slice, SHORT_SLICE_NS\n"
+             "assert request_short_slice()\n"
+             "buf = ctypes.create_string_buffer(56)\n"
+             "libc = ctypes.CDLL(None, use_errno=True)\n"
+             "assert libc.syscall(315, 0, buf, 56, 0) == 0\n"
+             "print(struct.unpack('IIQiIQQQII', buf.raw)[5], SHORT_SLICE_NS)\n")
+    if os.uname().machine != "x86_64":
+        pytest.skip("the probe reads sched_attr with x86-64's syscall number")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=15, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    got, want = map(int, r.stdout.split())
+    major, minor = (int(x) for x in os.uname().release.split(".")[:2])
+    if (major, minor) < (6, 12):
+        pytest.skip("before Linux 6.12 a fair task's slice is not settable")
+    assert got == want

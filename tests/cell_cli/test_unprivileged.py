@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from eplcell import sandbox
+from eplcell.topology import APPLIANCES
 from tests.helpers import ROOT, as_plain_user
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
@@ -45,8 +46,17 @@ def test_a_plain_user_runs_the_whole_cell_on_raw_ethernet_in_namespaces() -> Non
         assert "user namespace of your own" in out and "(raw)" in out, out[-2000:]
         summary = json.loads((run / "summary.json").read_text())
         states = {name: s.get("state") for name, s in summary.items() if s and "state" in s}
-        assert {states[n] for n in ("mn_panel", "cn_camera", "cn_drive", "cn_io")} \
-            == {"OPERATIONAL"}, states
+        assert states["mn_panel"] == "OPERATIONAL", states
+        # every CN booted to OPERATIONAL and answered; without real-time priorities the MN
+        # loses a CN now and then (docs/BENCHMARKS.md, "Without root"): one not OPERATIONAL
+        # at the end is one the MN lost and is booting again, never one it gave up on
+        seen = summary["mn_panel"]["cns"]
+        for name in ("cn_camera", "cn_drive", "cn_io"):
+            log = (run / f"{name}.log").read_text()
+            assert "-> OPERATIONAL" in log, (name, log[-2000:])
+            mn_view = seen[str(APPLIANCES[name])]
+            assert mn_view["pres_received"] > 0, (name, mn_view)
+            assert states[name] == "OPERATIONAL" or mn_view["lost"] > 0, (name, states, mn_view)
         topo = json.loads((run / "topology.json").read_text())
         assert topo["transport"] == "raw"
         # the run folder is the plain user's; its namespaces were never the host's, and none is
