@@ -16,8 +16,7 @@ from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode, Identity
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.od import ObjectDictionary
-from epl.runtime.realtime import (SHORT_SLICE_NS, apply_realtime, request_short_slice,
-                                  set_timer_slack)
+from epl.runtime.realtime import apply_realtime, set_timer_slack
 from epl.runtime.status import StatusWriter, cn_snapshot, mn_snapshot
 from epl.transport.base import ALL_GROUPS, Group, Transport, open_transport
 
@@ -103,10 +102,6 @@ def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
     # interval (5 ms by default) before handing it over: a cycle thread woken by its PRes
     # would wait that long. 100 µs bounds the wait at a small cost to the side threads.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    # without SCHED_FIFO (no root, or before enter_realtime) the cycle thread is a fair task:
-    # a short slice lets it preempt when its frame arrives (epl.runtime.realtime)
-    if request_short_slice():
-        log.info("fair-scheduler slice %d µs", SHORT_SLICE_NS // 1000)
     if rt:
         enter_realtime(cpu)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
-import struct
 from dataclasses import dataclass, field
 
 _PR_SET_TIMERSLACK = 29
@@ -18,33 +17,6 @@ def set_timer_slack(ns: int = 1) -> bool:
         return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
     except OSError:
         return False
-
-
-#: EEVDF's shortest slice (Linux >= 6.12 takes sched_attr.sched_runtime as a fair task's slice)
-SHORT_SLICE_NS = 100_000
-_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
-_SCHED_ATTR = struct.Struct("IIQiIQQQII")  # struct sched_attr, SCHED_ATTR_SIZE_VER1 (56 bytes)
-
-
-def request_short_slice(ns: int = SHORT_SLICE_NS) -> bool:
-    """Ask the fair scheduler for a short slice for this thread; no privilege needed.
-
-    Without SCHED_FIFO (a plain user) a node's cycle thread is an ordinary task: woken by its
-    PReq it may wait until the running task's slice (milliseconds) ends, and a CN that misses
-    its PRes timeout often enough is dropped. EEVDF gives a task with a short slice an early
-    deadline, so it preempts on wake-up. Kernels before 6.12 ignore the value for fair tasks.
-    """
-    nr = _SYS_SCHED_SETATTR.get(os.uname().machine)
-    if nr is None:
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    except OSError:
-        return False
-    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(
-        _SCHED_ATTR.size, os.SCHED_OTHER, 0, os.getpriority(os.PRIO_PROCESS, 0), 0, ns,
-        0, 0, 0, 0))
-    return libc.syscall(nr, 0, attr, 0) == 0
 
 
 @dataclass

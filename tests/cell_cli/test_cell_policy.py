@@ -1,5 +1,5 @@
 """What `eplcell up` picks by itself: the cycle without --cycle-us, each appliance's nice value
-and autogroup, the MN's PRes timeout without real time, the nodes' fair-scheduler slice
+and autogroup, the MN's PRes timeout without real time
 (docs/BENCHMARKS.md, whole cell and without root)."""
 from __future__ import annotations
 
@@ -81,25 +81,3 @@ def test_an_appliance_session_gets_its_nice_value_as_its_autogroups() -> None:
         p.kill()
         p.wait()
     assert not set_autogroup_nice(p.pid, 7)  # gone: a failure to report, not to raise
-
-
-@pytest.mark.timeout(20)
-def test_a_node_thread_asks_for_the_shortest_fair_slice() -> None:
-    """In a fresh process (the slice is per thread): request, then read back sched_attr."""
-    probe = ("import ctypes, struct\n"
-             "from epl.runtime.realtime import request_short_slice, SHORT_SLICE_NS\n"
-             "assert request_short_slice()\n"
-             "buf = ctypes.create_string_buffer(56)\n"
-             "libc = ctypes.CDLL(None, use_errno=True)\n"
-             "assert libc.syscall(315, 0, buf, 56, 0) == 0\n"
-             "print(struct.unpack('IIQiIQQQII', buf.raw)[5], SHORT_SLICE_NS)\n")
-    if os.uname().machine != "x86_64":
-        pytest.skip("the probe reads sched_attr with x86-64's syscall number")
-    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                       timeout=15, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    got, want = map(int, r.stdout.split())
-    major, minor = (int(x) for x in os.uname().release.split(".")[:2])
-    if (major, minor) < (6, 12):
-        pytest.skip("before Linux 6.12 a fair task's slice is not settable")
-    assert got == want
