@@ -145,12 +145,15 @@ def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
     """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's 400 µs.
 
     Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
-    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 400 µs the MN counted 10-30 % of the
-    camera's PRes as lost and dropped it every second or so (docs/BENCHMARKS.md, "Without
-    root"). There the timeout is 45 % of the cycle (400 µs to 1.2 ms): a late answer then
-    costs a skipped cycle, not a CN.
+    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 10-20 %
+    of the camera's PRes as lost and dropped it 9-52 times in 30 s; at 900 µs (45 % of the
+    cycle, at most 1.2 ms) 0-1 times, a late answer costing a skipped cycle instead
+    (docs/BENCHMARKS.md, "Without root"). Below 2 ms there is no room for it: three answers
+    already fill most of a 1 ms cycle, and 450 µs skipped more cycles without fewer drops.
     """
-    return None if rt else max(CELL_PRES_TIMEOUT_NS // 1000, min(1200, cycle_us * 45 // 100))
+    if rt or cycle_us < 2000:
+        return None
+    return max(CELL_PRES_TIMEOUT_NS // 1000, min(1200, cycle_us * 45 // 100))
 
 
 def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys.executable

@@ -40,13 +40,19 @@ def _mn_argv(cycle_us: int, rt: bool, cdc: str | None = None) -> list[str]:
     return argv(s, opts, Path("/tmp/run"))
 
 
-@pytest.mark.parametrize("cycle_us, expected", [(500, 400), (1000, 450), (2000, 900),
-                                                 (4000, 1200), (20000, 1200)])
+@pytest.mark.parametrize("cycle_us, expected", [(2000, 900), (2500, 1125), (4000, 1200),
+                                                 (20000, 1200)])
 def test_without_real_time_the_pres_timeout_widens_with_the_cycle(cycle_us: int,
                                                                   expected: int) -> None:
     assert pres_timeout_us(cycle_us, rt=False) == expected
     a = _mn_argv(cycle_us, rt=False)
     assert a[a.index("--pres-timeout-us") + 1] == str(expected)
+
+
+@pytest.mark.parametrize("cycle_us", [500, 1000, 1999])
+def test_below_2_ms_the_pres_timeout_stays_the_profiles(cycle_us: int) -> None:
+    assert pres_timeout_us(cycle_us, rt=False) is None
+    assert "--pres-timeout-us" not in _mn_argv(cycle_us, rt=False)
 
 
 @pytest.mark.timeout(60)
