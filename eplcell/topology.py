@@ -17,8 +17,6 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from epl.profiles import CELL_PRES_TIMEOUT_NS
-
 #: every appliance: name -> POWERLINK node ID, or None for a plain IP host
 APPLIANCES: dict[str, int | None] = {
     "plant": None, "cn_camera": 1, "cn_drive": 2, "cn_io": 3, "vision_pc": None,
@@ -142,7 +140,7 @@ def settings(names: tuple[str, ...], transport: str, segment: object | None,
 
 
 def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
-    """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's 400 µs.
+    """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's (400 µs).
 
     Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
     ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 10-20 %
@@ -153,7 +151,7 @@ def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
     """
     if rt or cycle_us < 2000:
         return None
-    return max(CELL_PRES_TIMEOUT_NS // 1000, min(1200, cycle_us * 45 // 100))
+    return min(1200, cycle_us * 45 // 100)
 
 
 def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys.executable

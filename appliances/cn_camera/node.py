@@ -456,7 +456,3 @@ def warm_up() -> None:
         late["t"] += 10_000
         mask(late)
         mask(batch)
-        late = batch.copy()
-        late["t"] += 10_000
-        mask(late)
-        mask(batch)
