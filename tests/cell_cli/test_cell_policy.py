@@ -73,7 +73,7 @@ def _autogroups_on() -> bool:
 
 
 @pytest.mark.timeout(20)
-def test_an_appliance_session_gets_its_nice_value_as_its_autogroups() -> None:
+def test_an_appliance_session_gets_its_nice_value_as_its_autogroup_nice() -> None:
     if not _autogroups_on():
         pytest.skip("this kernel has no scheduler autogroups (sched(7))")
     p = subprocess.Popen(["sleep", "10"], start_new_session=True)
