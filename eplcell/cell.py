@@ -23,7 +23,7 @@ from epl.clock import mono_ns
 
 from eplcell import sandbox
 from eplcell.preflight import check_ports, ports_needed
-from eplcell.run_folder import RunFolder, alive, child_env, read_json
+from eplcell.run_folder import RunFolder, alive, child_env, read_json, set_autogroup_nice
 from eplcell.topology import (APPLIANCES, POWERLINK, START_ORDER, CellOptions, NodeSettings,
                               argv, as_dict, settings)
 
@@ -44,27 +44,6 @@ def niceness(name: str, privileged: bool) -> int:
     """The nice value an appliance starts with (see NICENESS)."""
     nice = NICENESS.get(name, 0)
     return nice if privileged else nice - min(NICENESS.values())
-
-
-def set_autogroup_nice(pid: int, nice: int) -> bool:
-    """Give the session ``pid`` leads the nice value its process has.
-
-    Each appliance runs in a session of its own, and with autogroups on (sched(7),
-    /proc/sys/kernel/sched_autogroup_enabled, the default on desktop kernels) each session is
-    a scheduling group: CPU is shared between the groups by the group's nice, and a process's
-    own nice only counts inside its group. Without this, ``nice -n 10`` left the vision PC
-    and the scorer level with the POWERLINK nodes. Without CAP_SYS_ADMIN the kernel takes one
-    such change per 100 ms (EAGAIN otherwise), hence the retries.
-    """
-    for _ in range(4):
-        try:
-            Path(f"/proc/{pid}/autogroup").write_text(f"{nice}\n")
-            return True
-        except BlockingIOError:
-            time.sleep(0.11)
-        except OSError:  # no autogroups in this kernel, or not ours to change
-            return False
-    return False
 
 
 @dataclass
@@ -261,16 +240,27 @@ class Cell:
     def _start_scorer(self) -> None:
         """The self-score recorder beside the plant (in its namespace, where zenoh reaches)."""
         ep = self.settings["plant"].zenoh_listen[0]
-        cmd = ["nice", "-n", str(SCORER_NICE), sys.executable, "-m", "eplcell.scorer",
-               "--connect", ep, "--run-dir", str(self.run_dir)]
-        with open(self.run_dir / "scorer.log", "ab") as logf:
+        cmd = [sys.executable, "-m", "eplcell.scorer", "--connect", ep,
+               "--run-dir", str(self.run_dir)]
+        self._scorer, _ = self._popen("plant", cmd, self.run_dir / "scorer.log", SCORER_NICE)
+
+    def _popen(self, host: str | int, cmd: list[str], log_path: Path,
+               nice: int) -> tuple[subprocess.Popen, list[str]]:
+        """``cmd`` in a session of its own, on the segment's ``host`` (raw) or on this host
+        (udp), its output appended to ``log_path``, at ``nice`` (the process's and its
+        session's autogroup's: set_autogroup_nice); the process and the command it ran."""
+        if nice:
+            cmd = ["nice", "-n", str(nice), *cmd]
+        with open(log_path, "ab") as logf:
             if self.segment is not None:
-                self._scorer = self.segment.popen("plant", cmd, stdout=logf,
-                                                  stderr=subprocess.STDOUT, env=child_env())
+                p = self.segment.popen(host, cmd, stdout=logf, stderr=subprocess.STDOUT,
+                                       env=child_env())
             else:
-                self._scorer = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
-                                                env=child_env(), start_new_session=True)
-        set_autogroup_nice(self._scorer.pid, SCORER_NICE)
+                p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
+                                     env=child_env(), start_new_session=True)
+        if nice:
+            set_autogroup_nice(p.pid, nice)
+        return p, cmd
 
     def _cpu_times(self) -> dict[str, float]:
         import psutil
@@ -293,28 +283,15 @@ class Cell:
 
     def spawn(self, name: str) -> Proc:
         """Start (or start again) one appliance; its log is appended to."""
-        env = child_env()
         log_path = self.folder.log(name)
-        cmd = self._argv(name)
+        nid = APPLIANCES[name]
+        host = nid if nid is not None else name
         privileged = os.geteuid() == 0 and not sandbox.inside()
         nice = niceness(name, privileged)
-        if nice:
-            cmd = ["nice", "-n", str(nice), *cmd]
-        with open(log_path, "ab") as logf:
-            if self.segment is not None:
-                nid = APPLIANCES[name]
-                p = self.segment.popen(nid if nid is not None else name, cmd, stdout=logf,
-                                       stderr=subprocess.STDOUT, env=env)
-            else:
-                p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env,
-                                     start_new_session=True)
-        if nice:
-            set_autogroup_nice(p.pid, nice)
+        p, cmd = self._popen(host, self._argv(name), log_path, nice)
         self.procs[name] = Proc(name, p, log_path, self.folder.status_file(name))
-        nid = APPLIANCES[name]
-        netns = (self.segment.netns_name(nid if nid is not None else name)
-                 if self.segment else None)
-        self.folder.started(name, cmd, netns, p.pid)
+        netns = self.segment.netns_name(host) if self.segment else None
+        self.folder.started(name, cmd, netns, p.pid, nice)
         return self.procs[name]
 
     def kill(self, name: str, sig: int = 9) -> None:

@@ -5,7 +5,8 @@ tests read it; none of them needs the others' code, only this. The files, per ap
 (docs/DESIGN.md, "Run folder"):
 
 - ``NAME.pid``: the pid (and process group) of the appliance's current process;
-- ``NAME.argv.json``: how to start it again: ``argv``, ``netns`` (or null) and ``log``;
+- ``NAME.argv.json``: how to start it again: ``argv``, ``netns`` (or null), ``log`` and
+  ``nice`` (for its session's autogroup, which ``nice -n`` in argv does not reach);
 - ``NAME.down``: present while it is down on purpose (`eplcell fault kill`), not a failure;
 - ``NAME.log``, ``NAME.status.json`` (the node runtime's status), ``NAME.app.json`` (its
   application's figures);
@@ -18,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,28 @@ def child_env() -> dict[str, str]:
     path = os.environ.get("PYTHONPATH", "")
     return dict(os.environ, PYTHONUNBUFFERED="1",
                 PYTHONPATH=os.pathsep.join(p for p in (str(CODE_ROOT), path) if p))
+
+
+def set_autogroup_nice(pid: int, nice: int) -> bool:
+    """Give the session ``pid`` leads the nice value its process has.
+
+    Each appliance runs in a session of its own, and with autogroups on (sched(7),
+    /proc/sys/kernel/sched_autogroup_enabled, the default on desktop kernels) each session is
+    a scheduling group: CPU is shared between the groups by the group's nice, and a process's
+    own nice only counts inside its group. Without this, ``nice -n 10`` left the vision PC
+    and the scorer level with the POWERLINK nodes (eplcell.cell.NICENESS). Without
+    CAP_SYS_ADMIN the kernel takes one such change per 100 ms (EAGAIN otherwise), hence the
+    retries.
+    """
+    for _ in range(4):
+        try:
+            Path(f"/proc/{pid}/autogroup").write_text(f"{nice}\n")
+            return True
+        except BlockingIOError:
+            time.sleep(0.11)
+        except OSError:  # no autogroups in this kernel, or not ours to change
+            return False
+    return False
 
 
 class RunFolderError(RuntimeError):
@@ -119,10 +143,11 @@ class RunFolder:
         except (OSError, ValueError):
             return None
 
-    def started(self, name: str, argv: list[str], netns: str | None, pid: int) -> None:
+    def started(self, name: str, argv: list[str], netns: str | None, pid: int,
+                nice: int = 0) -> None:
         """Record a start: how to start it again, its pid; it is no longer down."""
         self.file(name, ".argv.json").write_text(json.dumps(
-            {"argv": argv, "netns": netns, "log": str(self.log(name))}, indent=1))
+            {"argv": argv, "netns": netns, "log": str(self.log(name)), "nice": nice}, indent=1))
         self.file(name, ".pid").write_text(f"{pid}\n")
         self.down_marker(name).unlink(missing_ok=True)
 
@@ -136,6 +161,8 @@ class RunFolder:
         with open(spec["log"], "ab") as logf:
             p = subprocess.Popen(argv, stdout=logf, stderr=subprocess.STDOUT, env=child_env(),
                                  start_new_session=True)
+        if spec.get("nice"):
+            set_autogroup_nice(p.pid, spec["nice"])
         self.file(name, ".pid").write_text(f"{p.pid}\n")
         self.down_marker(name).unlink(missing_ok=True)
         return p

@@ -143,7 +143,7 @@ def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
     """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's (400 µs).
 
     Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
-    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 10-20 %
+    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 9-15 %
     of the camera's PRes as lost and dropped it 9-52 times in 30 s; at 900 µs (45 % of the
     cycle, at most 1.2 ms) 0-1 times, a late answer costing a skipped cycle instead
     (docs/BENCHMARKS.md, "Without root"). Below 2 ms there is no room for it: three answers

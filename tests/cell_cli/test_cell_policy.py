@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from eplcell.cell import NICENESS, niceness, set_autogroup_nice
+from eplcell.cell import NICENESS, niceness
+from eplcell.run_folder import RunFolder, set_autogroup_nice
 from eplcell.commands.up import START_ORDER, default_cycle_us, parse_appliances
 from eplcell.topology import CellOptions, argv, pres_timeout_us, settings
 from tests.helpers import ROOT
@@ -87,3 +88,20 @@ def test_an_appliance_session_gets_its_nice_value_as_its_autogroup_nice() -> Non
         p.kill()
         p.wait()
     assert not set_autogroup_nice(p.pid, 7)  # gone: a failure to report, not to raise
+
+
+@pytest.mark.timeout(20)
+def test_an_appliance_started_again_from_the_run_folder_keeps_its_autogroup_nice(
+        tmp_path) -> None:
+    """`eplcell fault kill` ends by starting the appliance again from NAME.argv.json."""
+    if not _autogroups_on():
+        pytest.skip("this kernel has no scheduler autogroups (sched(7))")
+    folder = RunFolder(tmp_path)
+    folder.started("vision_pc", ["nice", "-n", "7", "sleep", "10"], None, 0, nice=7)
+    p = folder.respawn("vision_pc")
+    try:
+        ag = Path(f"/proc/{p.pid}/autogroup").read_text()
+        assert ag.split()[-2:] == ["nice", "7"], ag
+    finally:
+        p.kill()
+        p.wait()
