@@ -120,6 +120,18 @@ def healthy_output(d: Dockerd, project: str, service: str) -> str:
     return passed[-1] if passed else f"no passing check in {health}"
 
 
+def last_check(d: Dockerd, project: str, service: str) -> str:
+    """The service's last health check: exit code and output (why it is not healthy)."""
+    ids = d("ps", "-q", "--filter", f"label=com.docker.compose.project={project}",
+            "--filter", f"label=com.docker.compose.service={service}").split()
+    health = json.loads(d("inspect", "-f", "{{json .State.Health}}", *ids)) or {}
+    log = health.get("Log") or []
+    if not log:
+        return f"{service}: no health check ran"
+    e = log[-1]
+    return f"{service}: exit {e.get('ExitCode')}: {(e.get('Output') or '').strip()[-400:]}"
+
+
 def tshark(pcap: Path, *args: str) -> list[str]:
     out = subprocess.run(["tshark", "-n", "-r", str(pcap), *args], capture_output=True,
                          text=True, timeout=120)
@@ -192,6 +204,8 @@ def test_compose_up_cell_operational_capture_decodes_down_clean(dockerd: Dockerd
         t = _phase(timings, "all healthy", t)
         assert set(states) == set(SERVICES) and all(h == "healthy" for _, h in states.values()), (
             f"not all healthy in {HEALTHY_WITHIN_S} s: {states}\n"
+            + "\n".join(last_check(d, project, s) for s, (_, h) in states.items()
+                        if h != "healthy") + "\n"
             + run([*cmd, "logs", "--tail", "30"], timeout=60, env=env,
                   check=False).stdout.decode(errors="replace"))
         # the MN's healthy verdict says why: every CN OPERATIONAL (a later check may already
