@@ -30,6 +30,7 @@ import socket
 import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 from epl.clock import now_ns
 from epl.constants import ETH_HEADER_LEN, ETH_MIN_FRAME, ETHERTYPE_EPL, MessageType, NodeId
@@ -230,17 +231,24 @@ _SLL_IFINDEX = struct.Struct("4xi")
 _SIOCGIFNAME = 0x8910
 
 
+class OversizeCount(Protocol):
+    """Where a ring counts the frames it drops as larger than a slot."""
+
+    dropped_oversize: int
+
+
 class RxRing:
     """A TPACKET_V2 receive ring: :meth:`next` hands out the next frame in place.
 
     The slot handed out last stays the process's until the next call (the frame's memoryview
-    points into it), then goes back to the kernel.
+    points into it), then goes back to the kernel. A frame larger than a slot is skipped and
+    counted in its owner's ``dropped_oversize``.
     """
 
     __slots__ = ("mm", "view", "words", "frames", "i", "held", "t_ns", "ptype", "off",
-                 "truncated", "_stride")
+                 "counts", "_stride")
 
-    def __init__(self, sock: socket.socket, size: int) -> None:
+    def __init__(self, sock: socket.socket, size: int, counts: OversizeCount) -> None:
         self.mm = mmap.mmap(sock.fileno(), size, mmap.MAP_SHARED,
                             mmap.PROT_READ | mmap.PROT_WRITE)
         self.view = memoryview(self.mm)
@@ -252,7 +260,7 @@ class RxRing:
         self.t_ns = 0
         self.ptype = 0
         self.off = 0  # the slot of the frame handed out last (its sockaddr_ll is at off + 32)
-        self.truncated = 0
+        self.counts = counts
 
     def next(self) -> memoryview | None:
         """The next frame (Ethernet header first), or None when the ring is empty."""
@@ -271,7 +279,7 @@ class RxRing:
             self.i = i = 0 if nxt == self.frames else nxt
             if status & TP_STATUS_COPY or snap < length:  # larger than the slot: truncated
                 words[off // 4] = 0
-                self.truncated += 1
+                self.counts.dropped_oversize += 1
                 continue
             self.held = off // RING_FRAME
             self.off = off
@@ -371,7 +379,7 @@ class RawTransport(Transport):
         self._pad = memoryview(_PAD)
 
     def _map(self, sock: socket.socket, size: int) -> RxRing:
-        ring = RxRing(sock, ring_octets(size))
+        ring = RxRing(sock, ring_octets(size), self.counters)
         self._rings.append(ring)
         return ring
 
@@ -459,9 +467,6 @@ class RawTransport(Transport):
         while True:
             f = ring.next()
             if f is None:
-                if ring.truncated:
-                    counters.dropped_oversize += ring.truncated
-                    ring.truncated = 0
                 return None
             n = len(f)
             if n < ETH_HEADER_LEN + MIN_FRAME:
@@ -552,17 +557,17 @@ class RawCapture(Pollable):
         exclude: Iterable[str] = (),
         rcvbuf: int = 64 << 20,
     ) -> None:
+        self.dropped_oversize = 0
+        self.frames = 0
         self._sock = _packet_socket(ifname, rcvbuf, tap=True, ring=rcvbuf)
         try:
-            self._ring = RxRing(self._sock, ring_octets(rcvbuf))
+            self._ring = RxRing(self._sock, ring_octets(rcvbuf), self)
         except BaseException:
             self._sock.close()
             raise
         self._ingress_only = ingress_only
         self._exclude = frozenset(exclude)
         self._names: dict[int, str] = {}
-        self.dropped_oversize = 0
-        self.frames = 0
 
     def fileno(self) -> int:
         return self._sock.fileno()
@@ -586,9 +591,6 @@ class RawCapture(Pollable):
         while True:
             f = ring.next()
             if f is None:
-                if ring.truncated:
-                    self.dropped_oversize += ring.truncated
-                    ring.truncated = 0
                 return None
             if len(f) < ETH_HEADER_LEN or f[12] != 0x88 or f[13] != 0xAB:
                 continue  # queued before the BPF filter was attached

@@ -163,6 +163,33 @@ def test_frames_shorter_than_the_basic_header_are_counted_and_dropped(segment):
 
 
 @pytest.mark.parametrize("segment", [{"nodes": (240, 1)}], indirect=True)
+def test_a_frame_larger_than_a_ring_slot_is_counted_and_dropped(segment):
+    """Jumbo frames (a link with a large MTU) do not fit a 2 KiB slot: counted, never handed
+    out in part; the capture's ring counts them the same way."""
+    mtu = 3 * RING_FRAME
+    for h in segment.hosts.values():
+        subprocess.run(["ip", "-n", segment.bridge_netns, "link", "set", h.port, "mtu", str(mtu)],
+                       check=True)
+        subprocess.run(["ip", "-n", h.netns, "link", "set", h.ifname, "mtu", str(mtu)], check=True)
+    cn = raw(segment, 1)
+    with segment.inside(1):
+        tap = RawCapture("epl0")
+    with segment.inside(240):
+        inject = socket.socket(socket.AF_PACKET, socket.SOCK_RAW)
+    with inject, tap:
+        inject.bind(("epl0", 0))
+        header = MAC_SOC + node_mac(240) + b"\x88\xab"
+        inject.send(header + SOC + bytes(2 * RING_FRAME))
+        inject.send(header + SENTINEL)
+        r = cn.recv(2.0)
+        assert r is not None and r.tobytes()[:len(SENTINEL)] == SENTINEL
+        assert cn.counters.dropped_oversize == 1 and cn.counters.recv_frames == 1
+        c = tap.recv(2.0)
+        assert c is not None and c.data[14:14 + len(SENTINEL)].tobytes() == SENTINEL
+        assert tap.dropped_oversize == 1
+
+
+@pytest.mark.parametrize("segment", [{"nodes": (240, 1)}], indirect=True)
 def test_mac_outside_the_scheme_is_learned_from_the_source_octet(segment):
     odd = bytes.fromhex("020000abcd01")
     subprocess.run(
