@@ -109,6 +109,23 @@ def jet_accel(x: float, y: float, valves: int, vt: np.ndarray, p: np.ndarray) ->
     return ax, ay
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _off_wall(q: float, vq: float, v_along: float, lo: float, hi: float, e: float, keep: float,
+              v_imp: float) -> tuple[float, float, float, int]:
+    """The ball past a wall on one axis (q outside lo..hi): reflected back inside with
+    restitution e; an impact (normal speed above v_imp) also costs tangential speed (keep).
+
+    Returns (q, normal speed, tangential speed, 1 for an impact else 0).
+    """
+    wall = lo if q < lo else hi
+    q = wall + (wall - q) * e
+    hit = 0
+    if abs(vq) > v_imp:
+        v_along *= keep
+        hit = 1
+    return q, -vq * e, v_along, hit
+
+
 @numba.njit(cache=True, fastmath=False)
 def integrate(state: np.ndarray, valves: int, n_steps: int, vt: np.ndarray, p: np.ndarray,
               out: np.ndarray) -> int:
@@ -146,19 +163,11 @@ def integrate(state: np.ndarray, valves: int, n_steps: int, vt: np.ndarray, p: n
         # walls: an impact (normal speed above v_imp) reverses the normal velocity times e and
         # costs some tangential speed; a ball merely pressed against a wall rolls along it
         if x < r or x > X - r:
-            wall = r if x < r else X - r
-            x = wall + (wall - x) * e
-            if abs(vx) > v_imp:
-                vy *= keep
-                bounces += 1
-            vx = -vx * e
+            x, vx, vy, hit = _off_wall(x, vx, vy, r, X - r, e, keep, v_imp)
+            bounces += hit
         if y < r or y > Y - r:
-            wall = r if y < r else Y - r
-            y = wall + (wall - y) * e
-            if abs(vy) > v_imp:
-                vx *= keep
-                bounces += 1
-            vy = -vy * e
+            y, vy, vx, hit = _off_wall(y, vy, vx, r, Y - r, e, keep, v_imp)
+            bounces += hit
         out[k, 0] = x
         out[k, 1] = y
         out[k, 2] = vx
