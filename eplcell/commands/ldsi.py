@@ -55,6 +55,12 @@ def preset_table(choice: str, path: str) -> tuple[str, Mapping[str, LdsiParams]]
     return presets_for(sensor)
 
 
+def echo_report_json(preset: str, table_name: str, report) -> None:
+    """A recording's report as JSON, headed by the preset and the set it came from."""
+    click.echo(json.dumps({"preset": preset, "presets_for": table_name, **report.as_dict()},
+                          indent=2))
+
+
 def presets_option(f):
     from appliances.cn_camera.presets import SENSOR_PRESETS
 
@@ -108,8 +114,7 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
             raise click.ClickException(str(exc)) from None
 
     if as_json:
-        click.echo(json.dumps({"preset": preset, "presets_for": table_name,
-                               **report.as_dict()}, indent=2))
+        echo_report_json(preset, table_name, report)
         return
     p = report.params
     click.echo(f"input      {report.input}  ({report.width}×{report.height}, sensor size from "

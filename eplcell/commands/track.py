@@ -7,13 +7,12 @@ the two tracks' agreement and how much of the time each has a fresh position.
 """
 from __future__ import annotations
 
-import json
 
 import click
 
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
 from appliances.cn_camera.tracker import TRACKER_LIMITS, TrackerParams
-from eplcell.commands.ldsi import build_params, preset_table, presets_option
+from eplcell.commands.ldsi import build_params, echo_report_json, preset_table, presets_option
 from eplcell.progress import progress_bar
 
 
@@ -91,8 +90,7 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
         except RecordingError as exc:
             raise click.ClickException(str(exc)) from None
     if as_json:
-        click.echo(json.dumps({"preset": preset, "presets_for": table_name,
-                               **report.as_dict()}, indent=2))
+        echo_report_json(preset, table_name, report)
         return
     a = report.agreement_px
 
