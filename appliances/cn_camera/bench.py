@@ -28,7 +28,7 @@ import numpy as np
 
 from appliances.cn_camera.ldsi import Ldsi, warm_up
 from appliances.cn_camera.presets import PRESETS, SENSOR_PRESETS, presets_for
-from appliances.cn_camera.recordings import from_dv_store, to_dv_store
+from appliances.common.recordings import from_dv_store, to_dv_store
 from appliances.cn_camera.synthetic import BallScene, SceneData, generate
 from appliances.cn_camera.tracker import Tracker
 from appliances.common.events import EventLabel
@@ -201,7 +201,7 @@ def real_recording(path: str, hot_learn_ms: int, window: int, centroid: int,
     same events), and whether the tracker still follows the object: its track on LDSI's output
     against its track on the raw events (agreement, and the share of time with a position)."""
     from appliances.cn_camera.offline import track_recording
-    from appliances.cn_camera.recordings import read_events
+    from appliances.common.recordings import read_events
     from appliances.cn_camera.tracker import TrackerParams
 
     ev, reader = read_events(path)
@@ -313,7 +313,7 @@ def command(events: int, repeat: int, noise_levels: str, scene_s: float, with_qu
             track_centroid: int, track_ball16: int, as_json: bool) -> None:
     """LDSI throughput per preset vs dv-processing's BAF, and filtering/tracking quality."""
     if recordings:
-        from appliances.cn_camera.recordings import RecordingError
+        from appliances.common.recordings import RecordingError
 
         try:
             real = [real_recording(r, hot_learn_ms, track_window, track_centroid, track_ball16)

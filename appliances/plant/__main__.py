@@ -58,7 +58,7 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
 
     replay = None
     if events_from:
-        from appliances.cn_camera.recordings import RecordingError
+        from appliances.common.recordings import RecordingError
         from appliances.plant.replay import load
 
         try:

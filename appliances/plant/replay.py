@@ -85,7 +85,7 @@ class EventReplay:
 
 def load(path: str) -> tuple[EventReplay, dict]:
     """The replay of a recording file and what to say about it (RecordingError if unreadable)."""
-    from appliances.cn_camera.recordings import read_events
+    from appliances.common.recordings import read_events
 
     events, reader = read_events(path)
     w, h = reader.width or 128, reader.height or 128

@@ -44,7 +44,7 @@ def build_params(preset: str, settings: tuple[str, ...],
 def preset_table(choice: str, path: str) -> tuple[str, Mapping[str, LdsiParams]]:
     """The preset set --presets-for names; "auto": the recording's sensor's own, if shipped."""
     from appliances.cn_camera.presets import SENSOR_PRESETS, presets_for
-    from appliances.cn_camera.recordings import RecordingError, open_events
+    from appliances.common.recordings import RecordingError, open_events
 
     if choice != "auto":
         return choice, SENSOR_PRESETS[choice]
@@ -97,7 +97,7 @@ def command(input_path: str, output_path: str, preset: str, settings: tuple[str,
     t,x,y,p) with LDSI."""
 
     from appliances.cn_camera.offline import filter_recording
-    from appliances.cn_camera.recordings import RecordingError, format_of
+    from appliances.common.recordings import RecordingError, format_of
 
     table_name, table = preset_table(presets_for, input_path)
     params = build_params(preset, settings, table)

@@ -137,7 +137,7 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
         np.savez_compressed(out_path, **data)
     else:
         if out_path.suffix == ".aedat":
-            from appliances.cn_camera.aedat import write_aedat2
+            from appliances.common.aedat import write_aedat2
             from appliances.common.geometry import EVENT_CAMERA
 
             write_aedat2(out_path, data["events"], EVENT_CAMERA.width, EVENT_CAMERA.height)

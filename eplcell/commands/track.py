@@ -54,7 +54,7 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
     """Track the object of an event recording (AEDAT 4 / 3.1 / 2.0, .npy, .npz, CSV)."""
 
     from appliances.cn_camera.offline import plot_track, track_recording, write_track_csv
-    from appliances.cn_camera.recordings import RecordingError
+    from appliances.common.recordings import RecordingError
 
     table_name, table = preset_table(presets_for, input_path)
     params = build_params(preset, settings, table)
@@ -72,7 +72,7 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
     with progress_bar(input_path, "tracking") as progress:
         try:
             if ball_radius is None:  # the node's ball on the node's sensor, else no circle
-                from appliances.cn_camera.recordings import open_events
+                from appliances.common.recordings import open_events
 
                 r = open_events(input_path)
                 w, h = r.width or width or 128, r.height or height or 128

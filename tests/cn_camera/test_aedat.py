@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from appliances.cn_camera import aedat
-from appliances.cn_camera.recordings import RecordingError, read_events, write_events
+from appliances.common import aedat
+from appliances.common.recordings import RecordingError, read_events, write_events
 from appliances.cn_camera.synthetic import BallScene, generate
 from eplcell.cli import cli
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 from click.testing import CliRunner
 
-from appliances.cn_camera.recordings import write_events
+from appliances.common.recordings import write_events
 from appliances.cn_camera.synthetic import BallScene, generate
 from eplcell.cli import cli
 

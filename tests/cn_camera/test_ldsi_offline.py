@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from appliances.cn_camera.ldsi import Ldsi
 from appliances.cn_camera.presets import PRESETS
-from appliances.cn_camera.recordings import RecordingError, open_events, read_events, write_events
+from appliances.common.recordings import RecordingError, open_events, read_events, write_events
 from appliances.cn_camera.synthetic import BallScene, generate
 from appliances.common.events import EVENT_DTYPE
 from eplcell.cli import cli

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from appliances.cn_camera.recordings import write_events
+from appliances.common.recordings import write_events
 from appliances.common import bus
 from appliances.common.events import EVENT_DTYPE
 from appliances.plant.replay import EventReplay, SensorMap

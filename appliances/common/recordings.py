@@ -117,7 +117,7 @@ def _open_aedat4(path: Path, chunk: int) -> EventReader:
         raise RecordingError(f"{path}: AEDAT4 file has no event stream")
     resolution = rec.getEventResolution()
     t0, t1 = rec.getTimeRange()
-    from appliances.cn_camera.aedat import _sensor_from
+    from appliances.common.aedat import _sensor_from
 
     reader = EventReader(path, *(resolution or (None, None)), total=max(int(t1 - t0), 1),
                          units="us", sensor=_sensor_from(rec.getCameraName() or ""))
@@ -145,7 +145,7 @@ def _open_aedat4(path: Path, chunk: int) -> EventReader:
 
 def _open_aedat(path: Path, chunk: int) -> EventReader:
     """AEDAT 2.0 / 3.x (aedat.py), or AEDAT 4 under the .aedat name (dv-processing)."""
-    from appliances.cn_camera import aedat
+    from appliances.common import aedat
 
     version = aedat.sniff_version(path)
     if version is not None and version.startswith("4"):
@@ -354,7 +354,7 @@ def write_events(path: str | os.PathLike, events: np.ndarray, width: int, height
         if kind == "aedat4":
             _write_aedat4(path, events, width, height)
         elif kind == "aedat":
-            from appliances.cn_camera.aedat import AedatError, write_aedat2
+            from appliances.common.aedat import AedatError, write_aedat2
 
             try:
                 write_aedat2(path, events, width, height)
