@@ -139,21 +139,6 @@ def settings(names: tuple[str, ...], transport: str, segment: object | None,
     return out
 
 
-def pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
-    """The MN's PRes timeout (0x1F92) for the cell, or None for the profile's (400 µs).
-
-    Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
-    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 9-15 %
-    of the camera's PRes as lost and dropped it 9-52 times in 30 s; at 900 µs (45 % of the
-    cycle, at most 1.2 ms) 0-1 times, a late answer costing a skipped cycle instead
-    (docs/BENCHMARKS.md, "Without root"). Below 2 ms there is no room for it: three answers
-    already fill most of a 1 ms cycle, and 450 µs skipped more cycles without fewer drops.
-    """
-    if rt or cycle_us < 2000:
-        return None
-    return min(1200, cycle_us * 45 // 100)
-
-
 def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys.executable
          ) -> list[str]:
     """The command line of one appliance (the same `python -m appliances.<name>` compose runs)."""
@@ -185,8 +170,6 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a += ["--cns", opts.panel_cns(tuple(APPLIANCES))]
         if opts.cdc:
             a += ["--cdc", opts.cdc]  # the CDC's own 0x1F92
-        elif (timeout := pres_timeout_us(opts.cycle_us, opts.rt)) is not None:
-            a += ["--pres-timeout-us", str(timeout)]
         if s.modbus_listen:
             host, port = s.modbus_listen.rsplit(":", 1)
             a += ["--modbus-host", host, "--modbus-port", port]

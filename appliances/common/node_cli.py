@@ -179,6 +179,21 @@ def mn_options(fn: Callable) -> Callable:
     return _decorate(fn, _MN_OPTIONS)
 
 
+def cell_pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
+    """The cell's PRes timeout (0x1F92) when none is given, or None for the profile's (400 µs).
+
+    Without real-time priorities a CN's answer waits for an ordinary task's wake-up: p50
+    ~200-250 µs, p99 1-2 ms on the 2-core machine. At 2 ms and 400 µs the MN counted 9-15 %
+    of the camera's PRes as lost and dropped it 9-52 times in 30 s; at 900 µs (45 % of the
+    cycle, at most 1.2 ms) 0-1 times, a late answer costing a skipped cycle instead
+    (docs/BENCHMARKS.md, "Without root"). Below 2 ms there is no room for it: three answers
+    already fill most of a 1 ms cycle, and 450 µs skipped more cycles without fewer drops.
+    """
+    if rt or cycle_us < 2000:
+        return None
+    return min(1200, cycle_us * 45 // 100)
+
+
 @dataclass(frozen=True)
 class MnOptions(NodeOptions):
     """The MN's options (:func:`mn_options`)."""
@@ -221,6 +236,15 @@ class MnOptions(NodeOptions):
             if self.loss_threshold is not None:
                 od.set(0x1C09, n, self.loss_threshold)
         return opts
+
+    def with_cell_pres_timeout(self) -> "MnOptions":
+        """The options of the cell's MN: without real time, the PRes timeout of
+        :func:`cell_pres_timeout_us`, unless --pres-timeout-us or a CDC gives one. The panel
+        applies it, so `eplcell up` and compose get the same timeout."""
+        if self.pres_timeout_us is not None or self.cdc:
+            return self
+        return dataclasses.replace(self, pres_timeout_us=cell_pres_timeout_us(self.cycle_us,
+                                                                              self.rt))
 
     def mn_transport(self) -> Transport:
         return self.transport(240, (240, *self.cns))

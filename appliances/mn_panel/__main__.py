@@ -45,7 +45,7 @@ SPEEDS = {"low": 0, "medium": 1, "high": 2}
 def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hmi_host,
          hmi_port, hmi_token_file, hmi_socket, **node) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
-    opts = MnOptions.take(node)
+    opts = MnOptions.take(node).with_cell_pres_timeout()
     opts.setup_process()
     if modbus_host is None:
         from appliances.mn_panel.modbus_server import default_host

@@ -8,12 +8,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import click
 import pytest
+from click.testing import CliRunner
 
+from appliances.common.node_cli import MnOptions, cell_pres_timeout_us, mn_options
+from epl.profiles import node_profile
 from eplcell.cell import NICENESS, niceness
 from eplcell.run_folder import RunFolder, set_autogroup_nice
 from eplcell.commands.up import START_ORDER, default_cycle_us, parse_appliances
-from eplcell.topology import CellOptions, argv, pres_timeout_us, settings
+from eplcell.topology import CellOptions, argv, settings
 from tests.helpers import ROOT
 
 
@@ -35,35 +39,59 @@ def test_without_root_the_nice_values_keep_their_differences_from_zero_up() -> N
     assert unprivileged["plant"] == unprivileged["cn_io"] == 0
 
 
-def _mn_argv(cycle_us: int, rt: bool, cdc: str | None = None) -> list[str]:
-    opts = CellOptions(cycle_us=cycle_us, rt=rt, cdc=cdc)
-    s = settings(("mn_panel",), "udp", None, opts)["mn_panel"]
-    return argv(s, opts, Path("/tmp/run"))
+@click.command()
+@mn_options
+def _panel_timeout(**kwargs) -> None:
+    """The panel's way with its options: 0x1F92 of CN 1 as its dictionary ends up, in µs."""
+    opts = MnOptions.take(kwargs).with_cell_pres_timeout()
+    od = node_profile("mn").object_dictionary()
+    opts.configure(od)
+    click.echo(int(od.get(0x1F92, 1)) // 1000)
+
+
+def _timeout(*args: str) -> int:
+    r = CliRunner().invoke(_panel_timeout, ["--transport", "udp", *args])
+    assert r.exit_code == 0, r.output
+    return int(r.output)
+
+
+PROFILE_US = 400  # epl/profiles.py: NMT_MNCNPResTimeout_AU32 of the cell's MN
 
 
 @pytest.mark.parametrize("cycle_us, expected", [(2000, 900), (2500, 1125), (4000, 1200),
                                                  (20000, 1200)])
 def test_without_real_time_the_pres_timeout_widens_with_the_cycle(cycle_us: int,
                                                                   expected: int) -> None:
-    assert pres_timeout_us(cycle_us, rt=False) == expected
-    a = _mn_argv(cycle_us, rt=False)
-    assert a[a.index("--pres-timeout-us") + 1] == str(expected)
+    assert cell_pres_timeout_us(cycle_us, rt=False) == expected
+    assert _timeout("--cycle-us", str(cycle_us)) == expected
 
 
 @pytest.mark.parametrize("cycle_us", [500, 1000, 1999])
 def test_below_2_ms_the_pres_timeout_stays_the_profiles(cycle_us: int) -> None:
-    assert pres_timeout_us(cycle_us, rt=False) is None
-    assert "--pres-timeout-us" not in _mn_argv(cycle_us, rt=False)
+    assert cell_pres_timeout_us(cycle_us, rt=False) is None
+    assert _timeout("--cycle-us", str(cycle_us)) == PROFILE_US
+
+
+def test_with_real_time_or_a_given_timeout_the_pres_timeout_is_the_configured_one() -> None:
+    assert cell_pres_timeout_us(2000, rt=True) is None
+    assert _timeout("--cycle-us", "2000", "--rt") == PROFILE_US
+    assert _timeout("--cycle-us", "2000", "--pres-timeout-us", "700") == 700
 
 
 @pytest.mark.timeout(60)
-def test_with_real_time_or_a_cdc_the_pres_timeout_is_the_configured_one(tmp_path) -> None:
-    assert pres_timeout_us(2000, rt=True) is None
-    assert "--pres-timeout-us" not in _mn_argv(2000, rt=True)
+def test_a_cdc_keeps_its_own_pres_timeout(tmp_path) -> None:
     cdc = tmp_path / "cell.cdc"  # a CDC carries its own 0x1F92: the user's, kept
-    subprocess.run([sys.executable, "-m", "eplcell", "cdc", "-o", str(cdc)], check=True,
-                   capture_output=True, timeout=50, cwd=ROOT)
-    assert "--pres-timeout-us" not in _mn_argv(2000, rt=False, cdc=str(cdc))
+    subprocess.run([sys.executable, "-m", "eplcell", "cdc", "-o", str(cdc), "--cycle-us", "2000",
+                    "--pres-timeout-us", "650"], check=True, capture_output=True, timeout=50,
+                   cwd=ROOT)
+    assert _timeout("--cycle-us", "2000", "--cdc", str(cdc)) == 650
+
+
+def test_eplcell_up_leaves_the_pres_timeout_to_the_panel() -> None:
+    """The panel decides (compose starts the same panel): `eplcell up` passes none."""
+    opts = CellOptions(cycle_us=2000, rt=False)
+    s = settings(("mn_panel",), "udp", None, opts)["mn_panel"]
+    assert "--pres-timeout-us" not in argv(s, opts, Path("/tmp/run"))
 
 
 def _autogroups_on() -> bool:
