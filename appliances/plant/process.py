@@ -215,11 +215,12 @@ class PlantProcess:
                 if pay.slot == TRUTH_PER_MESSAGE:
                     pub_truth.put_buffer(pay.truth, t_data_ns=t1)
                     pay.slot = 0
-                if changed or st.ticks % buttons_every == 0:
+                periodic = st.ticks % buttons_every == 0
+                if changed or periodic:  # a button command shows at once, else periodically
                     self._publish_buttons(t1)
                     self._sync_stats()
-                    if not changed:
-                        self._publish_output(t1)
+                if periodic:
+                    self._publish_output(t1)
         finally:
             gc.unfreeze()
             self._sync_stats()
