@@ -28,9 +28,10 @@ FAULTS_LOG = "faults.log"
 ACTIVE_FILE = "faults.active.json"
 
 
-def log_event(run_dir: Path, event: dict[str, Any]) -> dict[str, Any]:
-    """Append one JSON line to faults.log with the CLOCK_REALTIME time it happened."""
-    t = now_ns()
+def log_event(run_dir: Path, event: dict[str, Any], t_ns: int | None = None) -> dict[str, Any]:
+    """Append one JSON line to faults.log with the CLOCK_REALTIME time it happened (now, or
+    ``t_ns``)."""
+    t = now_ns() if t_ns is None else t_ns
     rec = {"t_ns": t, "time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t / 1e9))
            + f".{t % 1_000_000_000 // 1000:06d}Z", **event}
     with open(run_dir / FAULTS_LOG, "a") as f:
@@ -86,10 +87,14 @@ def inject(run: RunCell, spec: FaultSpec) -> dict[str, Any]:
             if a["node"] == ref.name and _conflicts(a["kind"], spec.kind):
                 raise FaultError(f"{ref.name} already has a {a['kind']} fault ({a['id']}); "
                                  f"eplcell fault clear {ref.name} first")
+        # the fault's time is the moment before it acts: a kill waits for the process to die
+        # and a link change for `ip`, and the MN may drop the node meanwhile (stamped after
+        # the act, 1 kill in 7 began after the MN's reset and showed no detection at all)
+        t0 = now_ns()
         state = START[spec.kind](run, ref, spec, fid)
         rec = {"id": fid, "kind": spec.kind, "node": ref.name, "node_id": ref.node_id,
                "params": _params(spec), "state": state}
-        logged = log_event(run.run_dir, {"event": "start", **_public(rec)})
+        logged = log_event(run.run_dir, {"event": "start", **_public(rec)}, t_ns=t0)
         rec["t_ns"] = logged["t_ns"]
         active.append(rec)
     return rec
