@@ -83,6 +83,7 @@ def base_tarball(log: Path) -> Path:
                                 "apt-get install debootstrap)")
     CACHE_DIR.mkdir(parents=True, exist_ok=True)
     root = Path(tempfile.mkdtemp(prefix="rootfs-", dir=CACHE_DIR))
+    root.chmod(0o755)  # the image's "/": mkdtemp's 0700 would lock every other user out
     try:
         run(["debootstrap", "--variant=minbase", f"--include={','.join(BASE_PACKAGES)}",
              SUITE, str(root), debian_mirror()], timeout=600, log=log)
