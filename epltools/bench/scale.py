@@ -574,6 +574,16 @@ def command(counts: tuple[int, ...], cycle_us: int | None, measure_s: float, sea
                     n, kind=kind, rt=rt, probe_s=probe_s, resolution_us=resolution_us,
                     criteria=criteria, folder=folder, echo=echo,
                     pres_timeout_us=pres_timeout_us)
+                held = res.shortest_cycle_us
+                if not cost.booted and held and held > cyc:
+                    # the N did not boot at the default cycle: its cost where it holds
+                    echo(f"N={n}: cost again at {held} µs, the shortest cycle held")
+                    again = run_once(n, held, kind=kind, rt=rt, window_s=measure_s,
+                                     pres_timeout_us=pres_timeout_us,
+                                     folder=folder / f"n{n}-cost-held")
+                    if again.booted:
+                        again.note = f"at {cyc} µs: {cost.note}; measured at the shortest held"
+                        res.cost = again
             results.append(res)
         out = {"transport": kind, "rt": rt, "machine": f"{os.cpu_count()} CPUs",
                "pres_timeout_us": pres_timeout_us,

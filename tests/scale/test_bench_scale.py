@@ -124,3 +124,27 @@ def test_short_run_over_udp_prints_its_table() -> None:
     table = r.stdout.splitlines()
     assert table[0].startswith("MN with N CNs, udp") and table[2].split()[:2] == ["2", "5000"]
     assert table[-2].startswith("MN bookkeeping without I/O") and "N=2:" in table[-1]
+
+
+def test_an_n_that_does_not_boot_at_the_cost_cycle_is_costed_where_it_holds(monkeypatch) -> None:
+    """N = 30 did not boot at the default 4.5 ms but held 11.2 ms: its cost comes from there,
+    and the growth fit gets its point."""
+    from click.testing import CliRunner
+
+    def fake_run(n, cycle_us, **kw):
+        if cycle_us < 2000 * n // 10:  # boots from 200 µs per CN up
+            return scale.Run(n, cycle_us, note=f"not all {n} CNs OPERATIONAL within 9 s")
+        return scale.Run(n, cycle_us, booted=True, boot_s=0.01 * n, cycles=1000,
+                         mn_us_per_cycle=100.0 + 20 * n)
+
+    monkeypatch.setattr(scale, "run_once", fake_run)
+    monkeypatch.setattr(scale, "bookkeeping_us", lambda n: {})
+    r = CliRunner().invoke(scale.command, ["--cns", "3,30", "--json", "--transport", "udp",
+                                           "--resolution-us", "500"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    n3, n30 = out["results"]
+    assert n3["cost"]["cycle_us"] == 1000 and n3["cost"]["note"] == ""
+    assert n30["cost"]["booted"] and n30["cost"]["cycle_us"] == n30["shortest_cycle_us"] > 4500
+    assert n30["cost"]["note"].startswith("at 4500 µs: not all 30")
+    assert out["growth"]["mn_us_per_cycle"]["slope"] == pytest.approx(20.0)
