@@ -28,10 +28,10 @@ import numpy as np
 
 from appliances.cn_camera.ldsi import Ldsi, warm_up
 from appliances.cn_camera.presets import PRESETS, SENSOR_PRESETS, presets_for
-from appliances.common.recordings import from_dv_store, to_dv_store
 from appliances.cn_camera.synthetic import BallScene, SceneData, generate
 from appliances.cn_camera.tracker import Tracker
 from appliances.common.events import EventLabel
+from appliances.common.recordings import from_dv_store, to_dv_store
 
 #: ball + noise event rate of the default scene at 1 Hz/pixel, to size it for --events
 _EVENTS_PER_S_AT_1HZ = 39_500

@@ -15,8 +15,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from appliances.cn_camera.ldsi import Ldsi, LdsiParams, warm_up
-from appliances.common.recordings import RecordingError, format_of, open_events, write_events
 from appliances.common.events import EVENT_DTYPE
+from appliances.common.recordings import RecordingError, format_of, open_events, write_events
 
 DEFAULT_SENSOR = (128, 128)  # the paper's SCD camera, when the file does not say
 
