@@ -100,13 +100,18 @@ def test_aedat31_golden_bytes(tmp_path):
     assert r.dropped == 1  # the invalid event
 
 
+def _write(version: str, path, events, width: int, height: int, **aedat31) -> None:
+    """AEDAT 2.0 through eplcell's writer (the .aedat default), 3.1 through aedat.py's."""
+    if version == "2.0":
+        write_events(path, events, width, height)
+    else:
+        aedat.write_aedat31(path, events, width, height, **aedat31)
+
+
 @pytest.mark.parametrize("version", ["2.0", "3.1"])
 def test_writer_round_trip(tmp_path, scene_events, version):
     path = tmp_path / f"rt{version}.aedat"
-    if version == "2.0":
-        write_events(path, scene_events, 128, 128)
-    else:
-        aedat.write_aedat31(path, scene_events, 128, 128, packet=777)
+    _write(version, path, scene_events, 128, 128, packet=777)
     back, r = read_events(path)
     assert np.array_equal(back, scene_events) and r.dropped == 0
     assert aedat.sniff_version(path) == version
@@ -125,10 +130,7 @@ def test_davis_sized_writer_round_trip(tmp_path, scene_events):
 @pytest.mark.parametrize("version", ["2.0", "3.1"])
 def test_eplcell_ldsi_and_track_read_both(tmp_path, scene_events, version):
     src = tmp_path / f"in{version}.aedat"
-    if version == "2.0":
-        write_events(src, scene_events, 128, 128)
-    else:
-        aedat.write_aedat31(src, scene_events, 128, 128)
+    _write(version, src, scene_events, 128, 128)
     res = run("ldsi", str(src), "-o", str(tmp_path / "out.aedat"), "--preset", "low")
     assert res.exit_code == 0, res.output
     assert f"events in  {len(scene_events):,}" in res.output
@@ -207,9 +209,6 @@ def test_a_real_recording_through_aedat_2_and_31(tmp_path):
     ev, r = read_events(REAL)
     for version in ("2.0", "3.1"):
         path = tmp_path / f"real{version}.aedat"
-        if version == "2.0":
-            write_events(path, ev, r.width, r.height)
-        else:
-            aedat.write_aedat31(path, ev, r.width, r.height, sensor="DVXplorerLite")
+        _write(version, path, ev, r.width, r.height, sensor="DVXplorerLite")
         back, rb = read_events(path)  # µs since the epoch: 2.0 keeps them as an offset
         assert np.array_equal(back, ev) and (rb.width, rb.height) == (320, 240)
