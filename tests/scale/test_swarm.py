@@ -106,12 +106,17 @@ def test_swarm_boots_under_the_bare_mn_over_raw_ethernet(tmp_path: Path) -> None
         for n in NODES:
             assert f"02:45:50:4c:00:{n:02x} dev n{n} master br0" in fdb, fdb
         # the MN goes: every CN loses the SoC and falls back (the swarm's watchdog sweep)
+        resets = {n: r["resets"] for n, r in read_json(sw_status)["nodes"].items()}
         os.killpg(mn.pid, 15)
         mn.wait(10)
         wait_for(lambda: read_json(sw_status)["states"] == {"PRE_OPERATIONAL_1": len(NODES)},
                  30, "every swarm CN back in PRE_OPERATIONAL_1")
         sw = read_json(sw_status)
-        assert all(r["loss_of_soc_signalled"] >= 1 for r in sw["nodes"].values())
+        # each by its SoC watchdog, unless the MN had reset it just before it went (a CN lost
+        # on a loaded host boots again from NOT_ACTIVE to PRE_OPERATIONAL_1, then hears
+        # nothing more: no isochronous state, no watchdog)
+        for n, r in sw["nodes"].items():
+            assert r["loss_of_soc_signalled"] >= 1 or r["resets"] > resets[n], (n, r, resets[n])
     assert "Traceback" not in (tmp_path / "swarm.log").read_text()
 
 
