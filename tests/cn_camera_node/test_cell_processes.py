@@ -179,6 +179,9 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
     t_closed = now_ns()
     assert r.returncode == 0, r.stderr
     time.sleep(0.5)
+    # the filter may reopen as soon as the command starts: the closed window ends there, not
+    # when the command has returned (a loaded host takes > 100 ms to end a Python process)
+    t_reopen_req = now_ns()
     r = sdo_cli(run, "write", "--type", "u8", "1", hex(P.PRESET_INDEX), "0", "1")
     t_reopened = now_ns()
     assert r.returncode == 0, r.stderr
@@ -239,10 +242,11 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
                   ratio_200ms_before_high=r_before, ratio_200ms_after_high=r_after)
     assert n_low > 1000 and n_high > 1000, report
     assert r_low > 1.5 * r_high, report
-    closed = rows[(rows[:, 0] > t_closed) & (rows[:, 0] < t_reopened - 100_000_000)]
+    closed = rows[(rows[:, 0] > t_closed) & (rows[:, 0] < t_reopen_req)]
     report.update(closed_pres=int(len(closed)), closed_events_in=int(closed[-1, 4] - closed[0, 4]))
     assert len(closed) > 20 and closed[-1, 4] > closed[0, 4] + 100, report
-    assert (closed[:, 5] == closed[0, 5]).all(), "events out after ERCO = 0 was acknowledged"
+    assert (closed[:, 5] == closed[0, 5]).all(), (
+        "events out after ERCO = 0 was acknowledged", report)
     after = rows[rows[:, 0] > t_reopened + 200_000_000]
     assert after[-1, 5] > after[0, 5], "the filter did not reopen with the medium preset"
 
