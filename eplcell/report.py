@@ -227,7 +227,10 @@ def picture(path: Path, report: dict, arrays: dict) -> None:
         ax[0].plot(truth["tcp_x_mm"], truth["tcp_y_mm"], lw=0.8, label="robot TCP")
     ax[0].set(xlim=(0, 400), ylim=(0, 300), aspect="equal", xlabel="x (mm)", ylabel="y (mm)",
               title=f"table, source: {report['source']}")
-    ax[0].legend(loc="upper right", fontsize=8)
+    if truth.size:
+        ax[0].legend(loc="upper right", fontsize=8)
+    else:
+        _no_data(ax[0], "no ground truth")
     if arrays["err"].size:
         ax[1].plot(arrays["t"], arrays["err"], lw=0.6)
     else:
