@@ -349,8 +349,7 @@ class IdentResponse(NamedTuple):
         if len(self.vendor_specific_ext2) != 48:
             raise ValueError("IdentResponse.vendor_specific_ext2 must be 48 octets")
         _IDENT.pack_into(
-            buf, offset + 4, (ASND_EN if self.en else 0) | (ASND_EC if self.ec else 0),
-            _pr_rs(self.pr, self.rs), self.nmt_status, self.epl_version, self.feature_flags,
+            buf, offset + 4, *_response_flags(self), self.epl_version, self.feature_flags,
             self.mtu, self.poll_in_size, self.poll_out_size, self.response_time,
             self.device_type, self.vendor_id, self.product_code, self.revision_number,
             self.serial_number, self.vendor_specific_ext1, self.verify_configuration_date,
@@ -364,10 +363,21 @@ class IdentResponse(NamedTuple):
         _check_len(body, _IDENT.size, "IdentResponse")
         (f1, f2, stat, ver, feat, mtu, pin, pout, resp, dev, vid, pc, rev, sn, ext1, cd, ct,
          ad, at, ip, mask, gw, host, ext2) = _IDENT.unpack_from(body)
-        return cls(src, dst, bool(f1 & ASND_EN), bool(f1 & ASND_EC), (f2 >> 3) & 7, f2 & 7,
-                   stat, ver, feat, mtu, pin, pout, resp, dev, vid, pc, rev, sn, ext1, cd, ct,
-                   ad, at, _ip_str(ip), _ip_str(mask), _ip_str(gw),
-                   host.rstrip(b"\0").decode("latin-1"), ext2)
+        return cls(src, dst, *_response_header(f1, f2), stat, ver, feat, mtu, pin, pout, resp,
+                   dev, vid, pc, rev, sn, ext1, cd, ct, ad, at, _ip_str(ip), _ip_str(mask),
+                   _ip_str(gw), host.rstrip(b"\0").decode("latin-1"), ext2)
+
+
+def _response_flags(r: "IdentResponse | StatusResponse") -> tuple[int, int, int]:
+    """Octets 0-2 of an IdentResponse or StatusResponse, which share them (§7.3.3.2.1,
+    §7.3.3.3.1): EN | EC, PR | RS, NMTStatus."""
+    return ((ASND_EN if r.en else 0) | (ASND_EC if r.ec else 0), _pr_rs(r.pr, r.rs),
+            r.nmt_status)
+
+
+def _response_header(f1: int, f2: int) -> tuple[bool, bool, int, int]:
+    """EN, EC, PR, RS from octets 0 and 1 of an IdentResponse or StatusResponse."""
+    return bool(f1 & ASND_EN), bool(f1 & ASND_EC), (f2 >> 3) & 7, f2 & 7
 
 
 def _ip(text: str) -> bytes:
@@ -438,9 +448,7 @@ class StatusResponse(NamedTuple):
         if len(self.error_entries) > MAX_ERROR_ENTRIES:
             raise ValueError(f"StatusResponse: more than {MAX_ERROR_ENTRIES} error entries")
         _ASND.pack_into(buf, offset, 0x06, self.dst, self.src, 0x02)
-        _STATUS.pack_into(buf, offset + 4,
-                          (ASND_EN if self.en else 0) | (ASND_EC if self.ec else 0),
-                          _pr_rs(self.pr, self.rs), self.nmt_status, self.static_error_bit_field)
+        _STATUS.pack_into(buf, offset + 4, *_response_flags(self), self.static_error_bit_field)
         pos = offset + 4 + _STATUS.size
         for e in self.error_entries:
             if e.entry_type == 0:
@@ -481,8 +489,7 @@ class StatusResponse(NamedTuple):
                                   f"nanoseconds {ns} not below 10^9")
             entries.append(ErrorEntry(etype, code, s * 1_000_000_000 + ns, add))
             pos += _ERR_ENTRY.size
-        return cls(src, dst, bool(f1 & ASND_EN), bool(f1 & ASND_EC), (f2 >> 3) & 7, f2 & 7,
-                   stat, bytes(seb), tuple(entries))
+        return cls(src, dst, *_response_header(f1, f2), stat, bytes(seb), tuple(entries))
 
 
 _NMT_COMMANDS = frozenset(int(c) for c in NMTCommandId)
