@@ -510,11 +510,42 @@ def subscribe(session: object, key: str, callback: Callable[[object], None]) -> 
     callback: a third thread woken per sample (the receiver, that thread, and whoever the
     callback wakes), at the event stream's 1 kHz a tenth of a core in the camera node. The
     cell's callbacks are short (decode, append, count: no blocking), so they run where the
-    sample arrives (zenoh.handlers.Callback(..., indirect=False)).
+    sample arrives (zenoh.handlers.Callback(..., indirect=False)), on a thread state that
+    stays (_keep_thread_state).
     """
     import zenoh
 
-    return session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
+    def on_sample(sample: object) -> None:
+        if threading.get_ident() not in _KEPT_THREAD_STATES:
+            _keep_thread_state()
+        callback(sample)
+
+    return session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False))
+
+
+#: zenoh threads (threading.get_ident) whose Python thread state is kept for good
+_KEPT_THREAD_STATES: set[int] = set()
+
+
+def _keep_thread_state() -> None:
+    """Keep the calling foreign thread's Python thread state after the callback returns.
+
+    zenoh's receiving threads are Rust threads: each callback enters Python through
+    PyGILState_Ensure and leaves through PyGILState_Release, which, on a thread with no state
+    of its own, creates a thread state and deletes it again. Every time, CPython maps a fresh
+    16 KiB frame stack (mmap) and unmaps it (munmap); under mlockall (`epl.runtime.rt`) the
+    map is populated and locked page by page, and the unmap flushes the TLB of every vCPU the
+    process runs on with an interprocessor interrupt, a VM exit each here. In the camera at
+    1 kHz that was a fifth of its zenoh thread's time (docs/BENCHMARKS.md, "zenoh callback
+    threads"). One more PyGILState_Ensure, never released, keeps the state: the thread's own
+    Release then only counts down. One state per zenoh thread (a handful) lives as long as the
+    process.
+    """
+    import ctypes
+
+    ctypes.pythonapi.PyGILState_Ensure.restype = ctypes.c_int
+    ctypes.pythonapi.PyGILState_Ensure()
+    _KEPT_THREAD_STATES.add(threading.get_ident())
 
 
 class BusSubscriber:

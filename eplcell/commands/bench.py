@@ -12,6 +12,7 @@ from eplcell.cli import LazyGroup
 #: benchmark name -> module defining a click command `command`
 BENCHES: dict[str, str] = {
     "codec": "epltools.bench.codec",
+    "bus": "epltools.bench.bus",
     "stacks": "epltools.bench.stacks",
     "cycle": "epltools.bench.cycle",
     "segment": "eplcell.bench_segment",

@@ -27,3 +27,20 @@ def test_bench_codec_table_and_bad_argument() -> None:
     assert table.exit_code == 0 and "PRes" in table.output and "target" in table.output
     bad = runner.invoke(command, ["--batches", "0"])
     assert bad.exit_code == 2 and "batches" in bad.output
+
+
+def test_bench_bus_measures_every_variant_over_a_real_zenoh_link() -> None:
+    """`eplcell bench bus`: real publisher and subscriber processes on loopback; every variant
+    received samples and has a CPU figure (its size is the benchmark's business)."""
+    from epltools.bench.bus import VARIANTS, command as bus_command
+    from tests.helpers import free_port
+
+    result = CliRunner().invoke(bus_command, ["--json", "--runs", "1", "--seconds", "3",
+                                              "--rate", "200", "--port", str(free_port())])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert len(report["rows"]) == 2 * len(VARIANTS)
+    for row in report["rows"]:
+        assert row["samples"] > 100 and row["cpu_us_per_sample"] > 0, row
+    bad = CliRunner().invoke(bus_command, ["--rate", "0"])
+    assert bad.exit_code == 2 and "rate" in bad.output

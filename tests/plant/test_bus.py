@@ -2,14 +2,21 @@
 loopback publisher/subscriber with sequence accounting."""
 from __future__ import annotations
 
+import json
 import struct
+import subprocess
+import sys
 import time
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from appliances.common import bus
 from appliances.common.events import EVENT_DTYPE
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _sample_arrays(schema: bus.Schema, rng: np.random.Generator) -> list[np.ndarray]:
@@ -200,3 +207,21 @@ def test_publisher_knows_when_nobody_listens(endpoint: str) -> None:
     finally:
         b.close()
         a.close()
+
+
+
+@pytest.mark.timeout(60)
+def test_subscribe_keeps_the_zenoh_threads_python_state(endpoint: str) -> None:
+    """bus.subscribe's callbacks run on a thread state that stays (no 16 KiB frame stack mapped
+    and unmapped per sample). zenoh's receiving threads live as long as the process, so the
+    control (zenoh-python's own callback, a new thread state each sample) must come first, in a
+    fresh process: tests/plant/tstate_probe.py."""
+    out = subprocess.run([sys.executable, "-m", "tests.plant.tstate_probe", endpoint],
+                         capture_output=True, text=True, timeout=50, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout.splitlines()[-1])
+    assert len(seen["plain"]) >= 30 and len(seen["kept"]) >= 30, seen
+    assert not any(seen["plain"]), f"zenoh-python kept the thread state by itself: {seen}"
+    # zenoh has two receiving threads: the first sample each one runs finds no mark, every
+    # later one does
+    assert sum(not s for s in seen["kept"]) <= 2, seen["kept"]

@@ -1,0 +1,191 @@
+"""`eplcell bench bus`: what one zenoh sample costs the process that receives it.
+
+The camera node's input in the cell: the plant's event batches (Key.EVENTS, 40 events, 1 kHz)
+reach a callback on zenoh's receiving thread, which decodes the batch, queues it and wakes the
+node's thread through an eventfd; the node's thread drains the queue. Here a publisher process
+sends such batches at --rate and a subscriber process does exactly that, and reports its own
+CPU time (getrusage: every thread, zenoh's included) per sample over the middle of the run.
+
+Variants, run interleaved in each round, in fresh processes:
+- ``kept``: the cell's subscription (``bus.subscribe``: the zenoh thread's Python thread state
+  is kept after the first sample, see ``bus._keep_thread_state``);
+- ``per-sample``: zenoh-python's own callback, whose thread state is made and freed per sample;
+each with and without mlockall (the appliances lock their memory when they run real-time).
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import click
+import numpy as np
+
+from appliances.common import bus
+from appliances.common.events import EVENT_DTYPE
+
+ROOT = Path(__file__).resolve().parents[2]
+VARIANTS = ("kept", "per-sample")
+
+
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def _mlockall() -> bool:
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    return libc.mlockall(3) == 0  # MCL_CURRENT | MCL_FUTURE
+
+
+def publish(endpoint: str, rate: int, seconds: float, events: int) -> None:
+    """Event batches of `events` records at `rate` per second, for `seconds`."""
+    session = bus.plant_session(listen=[endpoint])
+    pub = bus.BusPublisher(session, bus.Key.EVENTS)
+    batch = np.zeros(events, EVENT_DTYPE)
+    batch["x"], batch["y"] = np.arange(events) % 128, np.arange(events) // 128
+    period = 1.0 / rate
+    t_next = time.monotonic()
+    t_end = t_next + seconds
+    while t_next < t_end:
+        batch["t"] = time.time_ns() // 1000
+        pub.put({"events": batch})
+        t_next += period
+        delay = t_next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    pub.close()
+    session.close()
+
+
+def subscribe(endpoint: str, seconds: float, variant: str, mlock: bool) -> dict:
+    """Receive as the camera node does for `seconds`; CPU per sample over [1 s, seconds − 1 s)."""
+    locked = _mlockall() if mlock else False
+    session = bus.client_session(connect=[endpoint])
+    inbox: deque = deque()
+    wake = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
+    schema = bus.SCHEMAS[bus.Key.EVENTS]
+
+    def on_sample(sample: object) -> None:
+        try:
+            msg = bus.decode(schema, sample.payload.to_bytes())
+        except bus.PayloadError:
+            return
+        inbox.append(msg["events"])
+        os.eventfd_write(wake, 1)
+
+    if variant == "kept":
+        sub = bus.subscribe(session, bus.Key.EVENTS, on_sample)
+    else:
+        import zenoh
+
+        sub = session.declare_subscriber(bus.Key.EVENTS,
+                                         zenoh.handlers.Callback(on_sample, indirect=False))
+    import select
+
+    got = 0
+    marks: list[tuple[float, float, int]] = []
+    t0 = time.monotonic()
+    checkpoints = [t0 + 1.0, t0 + seconds - 1.0]
+    while time.monotonic() < t0 + seconds:
+        select.select([wake], [], [], 0.05)
+        try:
+            os.eventfd_read(wake)
+        except BlockingIOError:
+            pass
+        while inbox:
+            inbox.popleft()
+            got += 1
+        if checkpoints and time.monotonic() >= checkpoints[0]:
+            checkpoints.pop(0)
+            marks.append((time.monotonic(), _cpu_s(), got))
+    sub.undeclare()
+    session.close()
+    if len(marks) < 2 or marks[1][2] == marks[0][2]:
+        return {"variant": variant, "mlock": locked, "samples": 0}
+    (w0, c0, n0), (w1, c1, n1) = marks[:2]
+    return {"variant": variant, "mlock": locked, "samples": n1 - n0,
+            "cpu_percent": round(100 * (c1 - c0) / (w1 - w0), 1),
+            "cpu_us_per_sample": round((c1 - c0) / (n1 - n0) * 1e6, 1),
+            "threads": threading.active_count()}
+
+
+def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,
+            port: int) -> dict:
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cmd = [sys.executable, "-m", "epltools.bench.bus"]
+    pub = subprocess.Popen([*cmd, "publish", endpoint, str(rate), str(seconds + 2), str(events)],
+                           cwd=ROOT)
+    try:
+        out = subprocess.run([*cmd, "subscribe", endpoint, str(seconds), variant,
+                              "1" if mlock else "0"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=seconds + 30)
+    finally:
+        pub.wait(timeout=seconds + 30)
+    if out.returncode != 0:
+        raise click.ClickException(f"subscriber failed: {out.stderr.strip().splitlines()[-1:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@click.command(name="bus")
+@click.option("--rate", type=click.IntRange(1, 20000), default=1000, show_default=True,
+              help="samples per second (the plant's event batches: 1000)")
+@click.option("--events", type=click.IntRange(1, 100000), default=40, show_default=True,
+              help="events per batch (the cell's nominal scene: about 40)")
+@click.option("--seconds", type=click.FloatRange(3, 600), default=8, show_default=True,
+              help="length of each run (the first and last second are not measured)")
+@click.option("--runs", type=click.IntRange(1, 50), default=3, show_default=True,
+              help="rounds; each runs every variant once, interleaved")
+@click.option("--port", type=click.IntRange(1024, 65535), default=17460, show_default=True,
+              help="loopback TCP port of the publisher")
+@click.option("--json", "as_json", is_flag=True, help="print JSON")
+def command(rate: int, events: int, seconds: float, runs: int, port: int, as_json: bool) -> None:
+    """CPU per received zenoh sample, the cell's subscription against zenoh-python's own."""
+    rows: list[dict] = []
+    for _ in range(runs):
+        for mlock in (True, False):
+            for variant in VARIANTS:
+                rows.append(one_run(variant, mlock, rate, seconds, events, port))
+    summary = {}
+    for mlock in (True, False):
+        for variant in VARIANTS:
+            mine = [r for r in rows if r["variant"] == variant and r["mlock"] == mlock
+                    and r["samples"]]
+            if mine:
+                summary[f"{variant}{' mlock' if mlock else ''}"] = {
+                    "cpu_us_per_sample_median": statistics.median(
+                        r["cpu_us_per_sample"] for r in mine),
+                    "cpu_percent_median": statistics.median(r["cpu_percent"] for r in mine),
+                    "runs": [r["cpu_us_per_sample"] for r in mine]}
+    result = {"rate": rate, "events": events, "seconds": seconds,
+              "load_1min": os.getloadavg()[0], "summary": summary, "rows": rows}
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+        return
+    click.echo(f"{rate} samples/s of {events} events, {runs} rounds of {seconds:g} s")
+    for name, s in summary.items():
+        click.echo(f"  {name:18s} {s['cpu_us_per_sample_median']:7.1f} µs/sample  "
+                   f"{s['cpu_percent_median']:5.1f} % of a core  (runs: {s['runs']})")
+
+
+def _main(argv: list[str]) -> None:
+    role = argv[0]
+    if role == "publish":
+        publish(argv[1], int(argv[2]), float(argv[3]), int(argv[4]))
+    elif role == "subscribe":
+        print(json.dumps(subscribe(argv[1], float(argv[2]), argv[3], argv[4] == "1")))
+    else:
+        raise SystemExit(f"usage: python -m epltools.bench.bus publish|subscribe ...")
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1:])
