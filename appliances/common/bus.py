@@ -32,6 +32,7 @@ counted and dropped, never raised into a callback.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import struct
@@ -221,10 +222,11 @@ def decode(schema: Schema, payload: bytes | memoryview) -> Message:
     for spec in schema.arrays:
         shape = dims[k:k + spec.ndim]
         k += spec.ndim
-        nbytes = int(np.prod(shape, dtype=np.int64)) * spec.dtype.itemsize
+        items = math.prod(shape)  # Python ints: np.prod costs µs per call, on every sample
+        nbytes = items * spec.dtype.itemsize
         if off + nbytes > len(buf):
             raise PayloadError(f"{schema.key}.{spec.name}: needs {nbytes} bytes, {len(buf) - off} left")
-        arrays[spec.name] = np.frombuffer(buf, spec.dtype, int(np.prod(shape)), off).reshape(shape)
+        arrays[spec.name] = np.frombuffer(buf, spec.dtype, items, off).reshape(shape)
         off += nbytes
     if off != len(buf):
         raise PayloadError(f"{schema.key}: {len(buf) - off} trailing bytes")
