@@ -535,9 +535,9 @@ def _keep_thread_state() -> None:
     zenoh's receiving threads are Rust threads: each callback enters Python through
     PyGILState_Ensure and leaves through PyGILState_Release, which, on a thread with no state
     of its own, creates a thread state and deletes it again. Every time, CPython maps a fresh
-    16 KiB frame stack (mmap) and unmaps it (munmap); under mlockall (`epl.runtime.rt`) the
-    map is populated and locked page by page, and the unmap flushes the TLB of every vCPU the
-    process runs on with an interprocessor interrupt, a VM exit each here. In the camera at
+    16 KiB frame stack (mmap) and unmaps it (munmap); under mlockall (epl.runtime.realtime)
+    the map is populated and locked page by page, and the unmap flushes the TLB of every vCPU
+    the process runs on with an interprocessor interrupt, a VM exit each here. In the camera at
     1 kHz that was a fifth of its zenoh thread's time (docs/BENCHMARKS.md, "zenoh callback
     threads"). One more PyGILState_Ensure, never released, keeps the state: the thread's own
     Release then only counts down. One state per zenoh thread (a handful) lives as long as the

@@ -130,7 +130,11 @@ def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,
                               "1" if mlock else "0"], cwd=ROOT, capture_output=True, text=True,
                              timeout=seconds + 30)
     finally:
-        pub.wait(timeout=seconds + 30)
+        try:
+            pub.wait(timeout=seconds + 30)
+        except subprocess.TimeoutExpired:
+            pub.kill()
+            pub.wait()
     if out.returncode != 0:
         raise click.ClickException(f"subscriber failed: {out.stderr.strip().splitlines()[-1:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -184,7 +188,7 @@ def _main(argv: list[str]) -> None:
     elif role == "subscribe":
         print(json.dumps(subscribe(argv[1], float(argv[2]), argv[3], argv[4] == "1")))
     else:
-        raise SystemExit(f"usage: python -m epltools.bench.bus publish|subscribe ...")
+        raise SystemExit("usage: python -m epltools.bench.bus publish|subscribe ...")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ import struct
 import subprocess
 import sys
 import time
-
 from pathlib import Path
 
 import numpy as np
@@ -207,7 +206,6 @@ def test_publisher_knows_when_nobody_listens(endpoint: str) -> None:
     finally:
         b.close()
         a.close()
-
 
 
 @pytest.mark.timeout(60)
