@@ -200,6 +200,17 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
     for name, p in procs.items():
         assert p.poll() is None, f"{name} exited"
 
+    def out_after_reopen() -> int:
+        after = pres_rows(run / "pres.txt")
+        after = after[after[:, 0] > t_reopened + 200_000_000] if len(after) else after
+        return int(after[-1, 5] - after[0, 5]) if len(after) > 1 else 0
+
+    # the reopened filter is judged on the ball's events: while the ball rests at a corner of
+    # the path, or the plant has fallen behind real time on a loaded host, hardly an event
+    # comes out (an after-window of ~1 s showed none in one CI run); a filter still closed
+    # never gives one, so wait for the first (20 s at most)
+    wait_for(lambda: out_after_reopen() > 0, 20.0,
+             "events out of the filter after the reopening write")
     rows = pres_rows(run / "pres.txt")
     assert len(rows) and rows[-1, 0] > t_abort, "no PRes after the aborted writes"
     truth_msgs = truth.drain()
@@ -248,7 +259,10 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
     assert (closed[:, 5] == closed[0, 5]).all(), (
         "events out after ERCO = 0 was acknowledged", report)
     after = rows[rows[:, 0] > t_reopened + 200_000_000]
-    assert after[-1, 5] > after[0, 5], "the filter did not reopen with the medium preset"
+    report.update(after_reopen_events_in=int(after[-1, 4] - after[0, 4]),
+                  after_reopen_events_out=int(after[-1, 5] - after[0, 5]))
+    assert after[-1, 5] > after[0, 5], ("the filter did not reopen with the medium preset",
+                                        report)
 
     app = read_json(run / "cn_camera.app.json")
     report.update(batch_cost_us=app.get("batch_cost_us"), tpdo_pack_us=app.get("tpdo_pack_us"),
