@@ -34,6 +34,18 @@ class RtReport:
 _dma_latency_fd: int | None = None
 
 
+def lock_memory() -> str | None:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is paged out or faulted in
+    later. None when done, else why not."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
+            return None
+        return os.strerror(ctypes.get_errno())
+    except OSError as exc:
+        return str(exc)
+
+
 def apply_realtime(priority: int = 80, cpu: int | None = None) -> RtReport:
     """What Linux real-time practice does, where permitted: SCHED_FIFO, mlockall, CPU
     affinity, and /dev/cpu_dma_latency held at 0 (no deep C-states) while the process runs."""
@@ -44,14 +56,11 @@ def apply_realtime(priority: int = 80, cpu: int | None = None) -> RtReport:
         rep.applied.append(f"SCHED_FIFO {priority}")
     except (PermissionError, OSError) as exc:
         rep.refused.append(f"SCHED_FIFO ({exc.strerror or exc})")
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
-            rep.applied.append("mlockall")
-        else:
-            rep.refused.append(f"mlockall ({os.strerror(ctypes.get_errno())})")
-    except OSError as exc:
-        rep.refused.append(f"mlockall ({exc})")
+    refused = lock_memory()
+    if refused is None:
+        rep.applied.append("mlockall")
+    else:
+        rep.refused.append(f"mlockall ({refused})")
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})

@@ -14,15 +14,13 @@ each with and without mlockall (the appliances lock their memory when they run r
 """
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import json
 import os
 import resource
+import select
 import statistics
 import subprocess
 import sys
-import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -32,6 +30,7 @@ import numpy as np
 
 from appliances.common import bus
 from appliances.common.events import EVENT_DTYPE
+from epl.runtime.realtime import lock_memory
 
 ROOT = Path(__file__).resolve().parents[2]
 VARIANTS = ("kept", "per-sample")
@@ -40,11 +39,6 @@ VARIANTS = ("kept", "per-sample")
 def _cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
-
-
-def _mlockall() -> bool:
-    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    return libc.mlockall(3) == 0  # MCL_CURRENT | MCL_FUTURE
 
 
 def publish(endpoint: str, rate: int, seconds: float, events: int) -> None:
@@ -69,7 +63,7 @@ def publish(endpoint: str, rate: int, seconds: float, events: int) -> None:
 
 def subscribe(endpoint: str, seconds: float, variant: str, mlock: bool) -> dict:
     """Receive as the camera node does for `seconds`; CPU per sample over [1 s, seconds − 1 s)."""
-    locked = _mlockall() if mlock else False
+    locked = lock_memory() is None if mlock else False
     session = bus.client_session(connect=[endpoint])
     inbox: deque = deque()
     wake = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
@@ -90,8 +84,6 @@ def subscribe(endpoint: str, seconds: float, variant: str, mlock: bool) -> dict:
 
         sub = session.declare_subscriber(bus.Key.EVENTS,
                                          zenoh.handlers.Callback(on_sample, indirect=False))
-    import select
-
     got = 0
     marks: list[tuple[float, float, int]] = []
     t0 = time.monotonic()
@@ -115,8 +107,7 @@ def subscribe(endpoint: str, seconds: float, variant: str, mlock: bool) -> dict:
     (w0, c0, n0), (w1, c1, n1) = marks[:2]
     return {"variant": variant, "mlock": locked, "samples": n1 - n0,
             "cpu_percent": round(100 * (c1 - c0) / (w1 - w0), 1),
-            "cpu_us_per_sample": round((c1 - c0) / (n1 - n0) * 1e6, 1),
-            "threads": threading.active_count()}
+            "cpu_us_per_sample": round((c1 - c0) / (n1 - n0) * 1e6, 1)}
 
 
 def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,

@@ -200,9 +200,11 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
     for name, p in procs.items():
         assert p.poll() is None, f"{name} exited"
 
+    def after_reopen(rows: np.ndarray) -> np.ndarray:
+        return rows[rows[:, 0] > t_reopened + 200_000_000] if len(rows) else rows
+
     def out_after_reopen() -> int:
-        after = pres_rows(run / "pres.txt")
-        after = after[after[:, 0] > t_reopened + 200_000_000] if len(after) else after
+        after = after_reopen(pres_rows(run / "pres.txt"))
         return int(after[-1, 5] - after[0, 5]) if len(after) > 1 else 0
 
     # the reopened filter is judged on the ball's events: while the ball rests at a corner of
@@ -258,7 +260,7 @@ def test_pres_tracks_the_ball_and_sdo_changes_the_filter(cell) -> None:
     assert len(closed) > 20 and closed[-1, 4] > closed[0, 4] + 100, report
     assert (closed[:, 5] == closed[0, 5]).all(), (
         "events out after ERCO = 0 was acknowledged", report)
-    after = rows[rows[:, 0] > t_reopened + 200_000_000]
+    after = after_reopen(rows)
     report.update(after_reopen_events_in=int(after[-1, 4] - after[0, 4]),
                   after_reopen_events_out=int(after[-1, 5] - after[0, 5]))
     assert after[-1, 5] > after[0, 5], ("the filter did not reopen with the medium preset",
