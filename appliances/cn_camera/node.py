@@ -62,8 +62,12 @@ log = logging.getLogger("cn_camera")
 
 #: inbox bound: 1000 samples = 1 s of the plant's 1 ms ticks; beyond it the newest are dropped
 MAX_PENDING = 1000
-#: per-batch cost samples kept for the figures (ring buffer)
+#: per-batch cost samples kept for the figures (ring buffer); live figures cover this many
 COST_RING = 4096
+#: delivered positions whose latency parts are kept: as many as the panel keeps of their
+#: total (appliances/mn_panel/latency.py RING), so a run's breakdown and total cover the same
+#: positions; the live status summarises the newest COST_RING of them
+LAT_RING = 1 << 15
 #: the algorithm's stages, timed apart from the node's bus and POWERLINK work
 STAGES = ("hot_pixel_mask", "ldsi", "tracker")
 #: a delivered position's latency, in the order it accrues (docs/bench_ldsi.md):
@@ -105,9 +109,9 @@ class AppCounters:
     #: share of it (wall time inside the stage: perf_counter, cheap; the CPU clock is not)
     algo_cpu_ns: int = 0
     stage_ns: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STAGES, 0))
-    #: where a delivered position's latency goes, per position (rings of COST_RING, ns)
+    #: where a delivered position's latency goes, per position (rings of LAT_RING, ns)
     lat: dict[str, np.ndarray] = field(default_factory=lambda: {
-        k: np.zeros(COST_RING, np.int64) for k in LATENCY_PARTS}, repr=False)
+        k: np.zeros(LAT_RING, np.int64) for k in LATENCY_PARTS}, repr=False)
     lat_n: int = 0
 
 
@@ -270,7 +274,7 @@ class CameraApp:
         self._unsent = None
         stamp, sent, received, done = u
         c = self.counters
-        k = c.lat_n % COST_RING
+        k = c.lat_n % LAT_RING
         c.lat["plant_batching"][k] = sent - stamp
         c.lat["bus"][k] = received - sent
         c.lat["camera"][k] = done - received
@@ -313,10 +317,12 @@ class CameraApp:
         c = self.counters
         return _ring_stats(getattr(c, f"{which}_ns"), getattr(c, f"{which}_n"))
 
-    def latency_parts_us(self) -> dict[str, dict[str, float]]:
-        """Each part of a delivered position's latency (LATENCY_PARTS), µs."""
+    def latency_parts_us(self, final: bool = False) -> dict[str, dict[str, float]]:
+        """Each part of a delivered position's latency (LATENCY_PARTS), µs: over the newest
+        COST_RING positions, or (``final``, a run's last status) over all LAT_RING kept."""
         c = self.counters
-        return {k: _ring_stats(c.lat[k], c.lat_n) for k in LATENCY_PARTS}
+        window = LAT_RING if final else COST_RING
+        return {k: _ring_stats(c.lat[k], c.lat_n, window) for k in LATENCY_PARTS}
 
     def algorithm(self) -> dict:
         """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and
@@ -328,7 +334,8 @@ class CameraApp:
                 else None,
                 "stage_share": {k: (v / wall if wall else None) for k, v in c.stage_ns.items()}}
 
-    def snapshot(self) -> dict:
+    def snapshot(self, final: bool = False) -> dict:
+        """The figures for ``cn_camera.app.json`` (status thread); ``final``: the run's last."""
         c = self.counters
         return {"batches": c.batches, "events_in": c.events_in, "events_out": c.events_out,
                 "positions": c.positions, "positions_delivered": c.delivered,
@@ -347,7 +354,7 @@ class CameraApp:
                 "batch_cost_us": self.cost_us("cost"),
                 "batch_age_us": self.cost_us("age"),
                 "algorithm": self.algorithm(),
-                "latency_parts_us": self.latency_parts_us()}
+                "latency_parts_us": self.latency_parts_us(final)}
 
 
 class CyclePhase:
@@ -412,19 +419,25 @@ class CameraNode:
     def snapshot(self) -> dict:
         return self.app.snapshot()
 
+    def final_snapshot(self) -> dict:
+        return self.app.snapshot(final=True)
+
     def close(self) -> None:
         for fn in self._closing:
             fn()
         log.info("cn_camera: %s", {k: v for k, v in self.app.snapshot().items() if k != "ldsi"})
 
 
-def _ring_stats(ring: np.ndarray, total: int) -> dict[str, float]:
-    """p50 / p99 / max / mean of the last min(total, len(ring)) samples of a ns ring, in µs."""
-    n = min(total, len(ring))
+def _ring_stats(ring: np.ndarray, total: int, window: int | None = None) -> dict[str, float]:
+    """p50 / p99 / max / mean of the newest min(total, len(ring), window) samples of a ns ring
+    (`total` written so far), in µs; ``n``: the samples summarised."""
+    size = len(ring)
+    n = min(total, size, window or size)
     if not n:
         return {"n": 0}
-    a = np.sort(ring[:n]) / 1000
-    return {"n": int(total), "p50": float(a[n // 2]), "p99": float(a[int(n * 0.99)]),
+    end = total % size
+    a = np.sort(ring[np.arange(end - n, end) % size]) / 1000
+    return {"n": int(n), "p50": float(a[n // 2]), "p99": float(a[int(n * 0.99)]),
             "max": float(a[-1]), "mean": float(a.mean())}
 
 

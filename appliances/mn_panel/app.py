@@ -133,7 +133,8 @@ class PanelApp:
                                  process_after=cam.node_id if cam is not None else None))
 
     def start_status(self, status_file: str | None) -> None:
-        self._status = StatusWriter(app_status_path(status_file), self.snapshot)
+        self._status = StatusWriter(app_status_path(status_file), self.snapshot,
+                                    final=lambda: self.snapshot(final=True))
         self._status.start()
 
     def stop(self) -> None:
@@ -142,11 +143,12 @@ class PanelApp:
         if self.server is not None:
             self.server.stop()
 
-    def snapshot(self) -> dict:
-        """The app status (side thread): loop figures, latency, Modbus; OD status updated."""
+    def snapshot(self, final: bool = False) -> dict:
+        """The app status (side thread): loop figures, latency, Modbus; OD status updated.
+        ``final``: the run's last status, with latency over the whole run."""
         out: dict[str, Any] = {"node": 240, "role": "mn_panel"}
         if self.loop is not None:
-            snap = self.loop.snapshot()
+            snap = self.loop.snapshot(final)
             out["loop"] = snap
             lat = snap["latency"]["sensor_to_preq_us"]
             values = self.loop.values

@@ -292,7 +292,9 @@ class PanelLoop:
             v[ks["SafetyState_U8"]] = v[k["safety"]]
 
     # -- for the side thread --------------------------------------------------------------------
-    def snapshot(self) -> dict:
+    def snapshot(self, final: bool = False) -> dict:
+        """The loop's figures (side thread); ``final``: latency over the whole ring (a run's
+        last status), else over the newest samples (LatencyRecorder.stats)."""
         c = self.counters
         return {"source": Source(self._source).name if self._source in tuple(Source) else None,
                 "cycles": c.cycles, "samples_used": c.samples_used,
@@ -303,4 +305,4 @@ class PanelLoop:
                 "axes": [{"state": a.state.name if a.state is not None else None,
                           "homed": a.homed, "controlword": a.cw, "mode": a.mode,
                           "fault_resets": a.fault_resets} for a in self.axes],
-                "latency": self.latency.stats()}
+                "latency": self.latency.stats(final)}

@@ -23,9 +23,13 @@ import numpy as np
 from epl.clock import now_ns
 
 RING = 1 << 15
+#: the samples a live summary covers (the newest): sorting them holds the GIL ~0.1 ms; the
+#: last status of a run (final=True) covers the whole ring
+LIVE_WINDOW = 4096
 #: edges of the latency histogram in the app status, µs: 20 per decade from 10 µs to 10 s
 #: (the self-score's picture draws it when there is no capture)
 HIST_EDGES_US = tuple(round(10 * 10 ** (k / 20), 3) for k in range(121))
+_HIST_EDGES_NS = np.array([e * 1000 for e in HIST_EDGES_US])
 
 
 class LatencyRecorder:
@@ -77,23 +81,41 @@ class LatencyRecorder:
         m = min(self.n, RING)
         return list(self.sensor[:m]), [a for a in self.arrival[:m] if a >= 0]
 
-    def stats(self) -> dict[str, Any]:
-        s, a = self.values()
-        return {"samples": self.n, "sensor_to_preq_us": stats_us(s),
-                "arrival_to_preq_us": stats_us(a), "sensor_to_preq_hist": histogram_us(s)}
+    def newest(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor_to_preq, arrival_to_preq) ns of the newest `count` samples (copies)."""
+        m = min(self.n, RING, count)
+        end = self.n & (RING - 1)
+        idx = (np.arange(end - m, end)) & (RING - 1)
+        return (np.frombuffer(self.sensor, dtype=np.int64)[idx],
+                np.frombuffer(self.arrival, dtype=np.int64)[idx])
+
+    def stats(self, final: bool = False) -> dict[str, Any]:
+        """Summaries for the app status (side thread): the newest LIVE_WINDOW samples, or the
+        whole ring for a run's last status (``final``). The cycle thread needs the GIL every
+        few hundred µs and a sort holds it: sorting Python lists of a full ring held it ~10 ms,
+        four times a second, and the MN skipped cycles each time (docs/BENCHMARKS.md, "The
+        panel's status snapshot")."""
+        s, a = self.newest(RING if final else LIVE_WINDOW)
+        s = np.sort(s)
+        a = np.sort(a[a >= 0])
+        return {"samples": self.n, "sensor_to_preq_us": _sorted_stats_us(s),
+                "arrival_to_preq_us": _sorted_stats_us(a),
+                "sensor_to_preq_hist": _sorted_histogram_us(s)}
 
 
-def stats_us(values: list[int]) -> dict[str, float]:
-    if not values:
+def _sorted_stats_us(v: np.ndarray) -> dict[str, float]:
+    n = len(v)
+    if not n:
         return {"n": 0, "p50": 0.0, "p99": 0.0, "max": 0.0}
-    v = sorted(values)
-    return {"n": len(v), "p50": v[len(v) // 2] / 1000,
-            "p99": v[min(len(v) - 1, int(len(v) * 0.99))] / 1000, "max": v[-1] / 1000}
+    return {"n": n, "p50": int(v[n // 2]) / 1000, "p99": int(v[min(n - 1, int(n * 0.99))]) / 1000,
+            "max": int(v[-1]) / 1000}
 
 
-def histogram_us(values: list[int]) -> dict[str, list]:
-    """Counts of ns values in :data:`HIST_EDGES_US` (values outside go to the end bins)."""
-    us = np.clip(np.asarray(values, dtype=np.float64) / 1000, HIST_EDGES_US[0],
-                 HIST_EDGES_US[-1])
-    counts, _ = np.histogram(us, HIST_EDGES_US)
+def _sorted_histogram_us(v: np.ndarray) -> dict[str, list]:
+    """Counts of sorted ns values in the bins of :data:`HIST_EDGES_US` (values outside go to
+    the end bins), from 121 binary searches instead of a pass over every value."""
+    below = np.searchsorted(v, _HIST_EDGES_NS, side="left")
+    counts = np.diff(below)
+    counts[0] += below[0]  # under the first edge: clipped into the first bin
+    counts[-1] += len(v) - below[-1]  # at or over the last edge: the last bin
     return {"edges_us": list(HIST_EDGES_US), "counts": counts.tolist()}

@@ -22,10 +22,15 @@ def jsonable(obj: Any) -> Any:
 
 
 class StatusWriter:
-    """Writes a JSON status file every `period_s` from a side thread (never from the cycle)."""
+    """Writes a JSON status file every `period_s` from a side thread (never from the cycle).
 
-    def __init__(self, path: str | None, snapshot: Callable[[], dict], period_s: float = 0.25):
+    ``final``: the snapshot of the last write, at stop, if it differs from the live one (e.g.
+    statistics over a whole run, too long to compute while the cycle needs the GIL)."""
+
+    def __init__(self, path: str | None, snapshot: Callable[[], dict], period_s: float = 0.25,
+                 final: Callable[[], dict] | None = None):
         self.path, self.snapshot, self.period = path, snapshot, period_s
+        self.final = final
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True) if path else None
 
@@ -37,11 +42,11 @@ class StatusWriter:
         while not self._stop.wait(self.period):
             self.write()
 
-    def write(self) -> None:
+    def write(self, snapshot: Callable[[], dict] | None = None) -> None:
         if not self.path:
             return
         try:
-            data = json.dumps(self.snapshot())
+            data = json.dumps((snapshot or self.snapshot)())
         except RuntimeError:  # a dict changed size under us: next time
             return
         tmp = f"{self.path}.tmp"
@@ -53,7 +58,7 @@ class StatusWriter:
         self._stop.set()
         if self._thread is not None and self._thread.is_alive():
             self._thread.join(2.0)  # its write and this last one share the temporary file
-        self.write()
+        self.write(self.final)
 
 
 def app_status_path(status_file: str | None) -> str | None:

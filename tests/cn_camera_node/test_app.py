@@ -332,3 +332,16 @@ def test_algorithm_cost_and_latency_parts_are_measured(stream) -> None:
     assert parts["bus"]["n"] == c.delivered
     app.pres_sent()  # no new position since: nothing more is recorded
     assert app.latency_parts_us()["bus"]["n"] == c.delivered
+
+
+def test_ring_stats_cover_the_newest_samples_after_the_ring_wraps() -> None:
+    from appliances.cn_camera.node import _ring_stats
+    ring = np.zeros(8, np.int64)
+    for total, v in enumerate(range(1000, 13000, 1000), start=1):  # 12 samples into 8 slots
+        ring[(total - 1) % 8] = v
+    assert _ring_stats(ring, 12) == {"n": 8, "p50": 9.0, "p99": 12.0, "max": 12.0,
+                                     "mean": 8.5}
+    # the newest 3: 10, 11, 12 µs, wherever they sit in the ring
+    assert _ring_stats(ring, 12, window=3) == {"n": 3, "p50": 11.0, "p99": 12.0, "max": 12.0,
+                                               "mean": 11.0}
+    assert _ring_stats(ring, 0) == {"n": 0}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 from epl.runtime.status import StatusWriter
 
@@ -20,3 +21,17 @@ def test_stop_joins_the_thread_before_its_last_write(tmp_path):
         w.stop()  # raised FileNotFoundError now and then when both renamed the same tmp
         assert json.loads(path.read_text())["i"] == n["i"]
         assert not w._thread.is_alive()
+
+
+def test_the_last_write_is_the_final_snapshot(tmp_path):
+    path = tmp_path / "s.json"
+    w = StatusWriter(str(path), lambda: {"live": True}, period_s=0.01,
+                     final=lambda: {"live": False})
+    w.start()
+    for _ in range(200):
+        if path.exists():
+            break
+        time.sleep(0.01)
+    assert json.loads(path.read_text()) == {"live": True}
+    w.stop()
+    assert json.loads(path.read_text()) == {"live": False}
