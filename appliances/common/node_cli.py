@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, ClassVar, TypeVar
 
 import click
 
 from appliances.common import bus
 from epl.od import ObjectDictionary
+from epl.runtime.realtime import CN_PRIORITY, MN_PRIORITY
 from epl.transport.base import Transport
 
 O = TypeVar("O", bound="NodeOptions")
@@ -83,6 +84,8 @@ class NodeOptions:
     rt: bool
     cpu: int | None
     log_level: str
+    #: its SCHED_FIFO priority with --rt (epl.runtime.realtime: the MN above the CNs)
+    rt_priority: ClassVar[int] = CN_PRIORITY
 
     @classmethod
     def take(cls: type[O], kwargs: dict[str, Any], **given: Any) -> O:
@@ -96,14 +99,14 @@ class NodeOptions:
         ``realtime=False`` leaves real time for :meth:`enter_realtime`, after start-up work."""
         from epl.runtime.process import setup_process  # the plant and the PC need only endpoints
 
-        setup_process(self.log_level, self.rt and realtime, self.cpu)
+        setup_process(self.log_level, self.rt and realtime, self.cpu, self.rt_priority)
 
     def enter_realtime(self) -> None:
         """With --rt: real time now (epl.runtime.process.enter_realtime)."""
         if self.rt:
             from epl.runtime.process import enter_realtime
 
-            enter_realtime(self.cpu)
+            enter_realtime(self.cpu, self.rt_priority)
 
     def transport(self, node_id: int, members: tuple[int, ...],
                   cross_traffic: bool = False) -> Transport:
@@ -197,6 +200,8 @@ def cell_pres_timeout_us(cycle_us: int, rt: bool) -> int | None:
 @dataclass(frozen=True)
 class MnOptions(NodeOptions):
     """The MN's options (:func:`mn_options`)."""
+
+    rt_priority: ClassVar[int] = MN_PRIORITY
 
     cns: CnList
     pres_timeout_us: int | None

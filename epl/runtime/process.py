@@ -16,7 +16,7 @@ from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode, Identity
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.od import ObjectDictionary
-from epl.runtime.realtime import apply_realtime, set_timer_slack
+from epl.runtime.realtime import CN_PRIORITY, apply_realtime, set_timer_slack
 from epl.runtime.status import StatusWriter, cn_snapshot, mn_snapshot
 from epl.transport.base import ALL_GROUPS, Group, Transport, open_transport
 
@@ -93,7 +93,8 @@ class Stopper:
 GIL_SWITCH_INTERVAL_S = 100e-6
 
 
-def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
+def setup_process(log_level: str, rt: bool, cpu: int | None,
+                  priority: int = CN_PRIORITY) -> None:
     logging.basicConfig(level=getattr(logging, log_level.upper()),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
     set_timer_slack(1)
@@ -103,16 +104,16 @@ def setup_process(log_level: str, rt: bool, cpu: int | None) -> None:
     # would wait that long. 100 µs bounds the wait at a small cost to the side threads.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     if rt:
-        enter_realtime(cpu)
+        enter_realtime(cpu, priority)
 
 
-def enter_realtime(cpu: int | None) -> None:
+def enter_realtime(cpu: int | None, priority: int = CN_PRIORITY) -> None:
     """SCHED_FIFO, mlockall, cpu_dma_latency (epl.runtime.realtime), logged. A process with
     heavy start-up work (compiling or loading kernels) enters it after that work: at FIFO 80 the
     camera's 1-2 s of numba cache loading starved the plant (FIFO 70), which fell up to 2 s
     behind real time and did not catch up in a loaded cell (docs/BENCHMARKS.md, "The plant's
     stalls")."""
-    log.info("%s", apply_realtime(cpu=cpu))
+    log.info("%s", apply_realtime(priority, cpu=cpu))
 
 
 def profiled(fn: Callable[[], None]) -> None:

@@ -31,6 +31,16 @@ class RtReport:
                 + (f"; could not apply {', '.join(self.refused)}" if self.refused else ""))
 
 
+#: SCHED_FIFO priorities of the node processes. The MN's cycle paces every node, so it runs
+#: above the CNs: at one priority for all, a CN's thread running on the core the MN woke on
+#: (a zenoh callback, a camera batch) kept it there until it blocked (FIFO threads of one
+#: priority do not preempt each other), the SoC left late and cycles were skipped. Every thread
+#: of a process shares its priority: a side thread below the cycle thread, holding the GIL
+#: the cycle thread needs, would be preempted by the other processes and stall it (tried:
+#: docs/BENCHMARKS.md, "The panel's status snapshot"). The plant runs below both (70).
+MN_PRIORITY = 85
+CN_PRIORITY = 80
+
 _dma_latency_fd: int | None = None
 
 
@@ -46,7 +56,7 @@ def lock_memory() -> str | None:
         return str(exc)
 
 
-def apply_realtime(priority: int = 80, cpu: int | None = None) -> RtReport:
+def apply_realtime(priority: int = CN_PRIORITY, cpu: int | None = None) -> RtReport:
     """What Linux real-time practice does, where permitted: SCHED_FIFO, mlockall, CPU
     affinity, and /dev/cpu_dma_latency held at 0 (no deep C-states) while the process runs."""
     global _dma_latency_fd
