@@ -46,7 +46,7 @@ def run_folder(tmp: Path, seconds: float = 20.0) -> Path:
     for _ in range(7879):  # the 30 s run
         lat.pending(0, 0)
         lat.sent(int(rnd.lognormvariate(14.8, 0.6)))
-    stats = lat.stats()
+    stats = lat.stats(final=True)  # what the panel writes last
     (tmp / "mn_panel.app.json").write_text(json.dumps({"loop": {"latency": stats}}))
     return tmp
 
