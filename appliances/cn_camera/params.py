@@ -19,6 +19,8 @@ TRACKER_LIMITS), so the dictionary refuses an out-of-range write with the DS 301
     0x2028  Tracker_MaxAge_U32      µs, fresh mode: events this much older than the newest leave
     0x2029  Tracker_Recency_U32     µs, fresh mode: an event's weight is exp(−age / this)
     0x202A  Tracker_BallRadius16_U8 1/16 px, fresh mode: radius of the circle fitted (0: none)
+    0x202B  Tracker_MaxSpeed_U16    px/s, fresh mode: an estimate farther than this speed allows
+            is not taken (0: no limit)
     0x2030  Cam_Status_REC (ro)     bus and filter counters, for SDO reads and the HMI
 
 Reading LDSI_Preset_U8 gives the preset last written; single-parameter writes after it make a
@@ -43,11 +45,12 @@ LDSI_INDEX: Mapping[str, int] = MappingProxyType(
     {name: PRESET_INDEX + 1 + i for i, name in enumerate(LDSI_ORDER)})
 TRACKER_INDEX: Mapping[str, int] = MappingProxyType(
     {"window": 0x2020, "radius": 0x2021, "min_neighbours": 0x2023, "centroid": 0x2024,
-     "mode": 0x2027, "max_age_us": 0x2028, "recency_us": 0x2029, "ball_radius16": 0x202A})
+     "mode": 0x2027, "max_age_us": 0x2028, "recency_us": 0x2029, "ball_radius16": 0x202A,
+     "max_speed_px_s": 0x202B})
 TRACKER_NAMES: Mapping[str, str] = MappingProxyType(
     {"window": "Window", "radius": "Radius", "min_neighbours": "MinNeighbours",
      "centroid": "Centroid", "mode": "Mode", "max_age_us": "MaxAge", "recency_us": "Recency",
-     "ball_radius16": "BallRadius16"})
+     "ball_radius16": "BallRadius16", "max_speed_px_s": "MaxSpeed"})
 #: hot-pixel mask (appliances/cn_camera/hotpixel.py): learning time and rate limit
 HOT_LEARN_INDEX, HOT_MIN_HZ_INDEX = 0x2025, 0x2026
 VALID_TIMEOUT_INDEX = 0x2022

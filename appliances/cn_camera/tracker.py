@@ -44,6 +44,14 @@ slow ball (the latency tail the paper's tracker has):
   rim; seeded from where the trajectory brought the ball the fit finds the centre on the right
   side of the arc, and that estimate is held (a still ball makes no events, so no later window
   replaces it);
+- speed limit: an estimate farther from the previous one than a ball at `max_speed_px_s` can
+  roll in the time between them (plus STEP_SLACK_PX) is not taken; the prior-seeded fit is, if
+  it is within reach, else no estimate: the last one stands. When the ball stops against a wall
+  it bounces, and the last few events (one short arc, the weights all on them) fit a circle on
+  the wrong side as well as on the right one; a still ball is then held a radius or more off
+  (docs/bench_ldsi.md, "The speed limit"). A rejected estimate does not refresh the previous
+  one's stamp, so the limit grows with the time since and a track that is truly elsewhere is
+  taken up at the latest after PRIOR_AGES × `max_age_us`;
 - the stamp is the time of the newest event of the cluster: the estimate is the ball's position
   then (its error against the truth at that time is what `eplcell bench tracker` measures).
 """
@@ -85,6 +93,10 @@ class TrackerParams:
                                                   "(0: equal weights)", "us")
     ball_radius16: int = param(100, 0, 255, "fresh mode: ball radius on the sensor for the circle "
                                             "fit (0: weighted centroid)", "1/16 px")
+    # 500 px/s is 1.55 m/s on the plant's table (3.1 mm/px), above its fastest ball (1.0 m/s)
+    max_speed_px_s: int = param(500, 0, 65_535, "fresh mode: an estimate farther from the last "
+                                                "than a ball this fast can roll is not taken "
+                                                "(0: no limit)", "px/s")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -163,6 +175,8 @@ FIT_ITERATIONS = 8
 _NO_PRIOR = -(1 << 62)
 #: px of slack in telling a rim on the sensor's outer ring (_rim_unseen)
 RIM_MARGIN = 1.5
+#: px an estimate may move beyond what the speed limit allows (the fit's own scatter)
+STEP_SLACK_PX = 1.5
 
 
 @numba.njit(cache=True)
@@ -207,7 +221,7 @@ def _rim_unseen(bx, by, cx, cy, width, height):
 
 @numba.njit(cache=True)
 def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, recency,
-                    r_px, width, height, st, fs, out, n_out):
+                    r_px, max_speed, width, height, st, fs, out, n_out):
     """One estimate from the ring (oldest at head − count, newest at head − 1); returns n_out.
     st[0]: stamp of the last estimate (or _NO_PRIOR); fs: see _F_*."""
     size = rt.shape[0]
@@ -260,12 +274,18 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
     cx = sx / sw
     cy = sy / sw
     prior = st[0] != _NO_PRIOR and newest - st[0] <= PRIOR_AGES * max_age
+    # how far the ball can have gone since the last estimate (max_speed in px per µs)
+    reach = STEP_SLACK_PX + max_speed * (newest - st[0]) if prior and max_speed > 0.0 else -1.0
+    alt_x = np.nan
+    alt_y = np.nan
     if r_px > 0.0 and nc >= 3:
         # seeds: the weighted mean, and the previous estimate when it is recent and near; the
         # fit with the smaller residual wins (a mirrored solution curves the other way)
         bx, by, best_r = _fit_circle(rx, ry, cl, wt, nc, sw, cx, cy, r_px)
         if prior and abs(fs[_F_CX] - cx) <= cluster and abs(fs[_F_CY] - cy) <= cluster:
             px, py, res = _fit_circle(rx, ry, cl, wt, nc, sw, fs[_F_CX], fs[_F_CY], r_px)
+            alt_x = px
+            alt_y = py
             if res < best_r:
                 bx, by, best_r = px, py, res
         # one flat arc fits a circle on either side alike; if the other side's rim would lie on
@@ -276,6 +296,13 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
                 bx, by, best_r = mx, my, res
         if abs(bx - cx) <= cluster and abs(by - cy) <= cluster:  # else: not a disc, keep the mean
             cx, cy = bx, by
+    if reach >= 0.0 and np.hypot(cx - fs[_F_CX], cy - fs[_F_CY]) > reach:
+        # farther than the ball can have rolled: the prior-seeded fit if it is within reach,
+        # else no estimate (the last one stands; its stamp ages, so the gate opens again)
+        if np.hypot(alt_x - fs[_F_CX], alt_y - fs[_F_CY]) <= reach:
+            cx, cy = alt_x, alt_y
+        else:
+            return n_out
     st[0] = stamp
     fs[_F_CX] = cx
     fs[_F_CY] = cy
@@ -290,7 +317,7 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
 
 @numba.njit(cache=True)
 def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px,
-                 width, height, out):
+                 max_speed, width, height, out):
     """Fresh mode over one batch: the ring takes every event; an estimate after the batch's
     last event and whenever EVAL_US of event time passed since the last one.
     st: [ring head, ring count, time of the last evaluation, stamp of the last estimate];
@@ -312,7 +339,8 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
         if i == n - 1 or t - st[2] >= EVAL_US:
             st[2] = t
             n_out = _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster,
-                                    max_age, recency, r_px, width, height, prior, fs, out, n_out)
+                                    max_age, recency, r_px, max_speed, width, height, prior, fs,
+                                    out, n_out)
     st[0] = head
     st[1] = count
     return n_out
@@ -392,7 +420,7 @@ class Tracker:
             cluster = max(p.centroid, math.ceil(2 * r_px) + 3) if r_px > 0 else p.centroid
             n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
                              p.min_neighbours, cluster, p.max_age_us, float(p.recency_us),
-                             r_px, float(self.width), float(self.height), out)
+                             r_px, p.max_speed_px_s / 1e6, float(self.width), float(self.height), out)
             return out[:n]
         out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,

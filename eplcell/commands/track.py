@@ -76,10 +76,13 @@ def command(input_path: str, output_path: str, plot_path: str | None, preset: st
 
                 r = open_events(input_path)
                 w, h = r.width or width or 128, r.height or height or 128
-                ball16 = node.ball_radius16 if (w, h) == (128, 128) else 0
+                ours = (w, h) == (128, 128)
+                ball16 = node.ball_radius16 if ours else 0
             else:
-                ball16 = round(ball_radius * 16)
-            tp = tp.replace(ball_radius16=ball16)
+                ours, ball16 = False, round(ball_radius * 16)
+            # the speed limit is the plant's ball's on the plant's sensor: off for any other
+            tp = tp.replace(ball_radius16=ball16,
+                            max_speed_px_s=node.max_speed_px_s if ours else 0)
             report, track, track_raw = track_recording(input_path, params, tp, width=width,
                                                        height=height, hot_learn_ms=hot_learn_ms,
                                                        progress=progress)

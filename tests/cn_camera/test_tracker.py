@@ -137,7 +137,8 @@ def test_fresh_mode_gives_a_position_per_batch_stamped_by_its_newest_event():
 
 
 def test_fresh_window_is_bounded_in_time():
-    t = fresh(max_age_us=5_000, ball_radius16=0, recency_us=0)
+    # no speed limit: the new cluster is farther than a ball could roll in the 100 ms
+    t = fresh(max_age_us=5_000, ball_radius16=0, recency_us=0, max_speed_px_s=0)
     old = ev([(20 + i % 3, 20 + i // 3 % 3) for i in range(10)], t0=0)
     t.positions(old)
     new = ev([(80 + i % 3, 80 + i // 3 % 3) for i in range(5)], t0=100_000)
@@ -175,6 +176,40 @@ def test_still_ball_the_previous_estimate_picks_the_side_of_a_straight_arc():
     assert pos["cy"][0] == pytest.approx(40.0, abs=0.5)
     # a still ball makes no events: the estimate is held (no new position from an empty batch)
     assert len(t.positions(ev([]))) == 0
+
+
+def test_a_ball_that_bounces_as_it_stops_is_held_where_it_was_not_a_radius_off():
+    # the whole ball seen at (118.5, 103), against a wall on its right (the sensor's x = 125)
+    whole = rim(118.5, 103.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
+    # it bounces and stops: the last events are three on its left rim, 30 ms later, and the
+    # recency weights put everything on them (a recorded case, the (380, 20) mm corner)
+    arc = _spaced([(113, 104), (112, 103), (114, 103)], 30_000, 100)
+    free = fresh(max_speed_px_s=0)
+    free.positions(whole)
+    jumped = free.positions(arc)[-1]
+    # a circle through three points of a short arc fits on either side: without the limit the
+    # estimate lands ~6 px off, on the far side of the arc
+    assert np.hypot(jumped["cx"] - 118.5, jumped["cy"] - 103.0) > 4.0
+    limited = fresh()  # the node's default limit, 500 px/s
+    limited.positions(whole)
+    held = limited.positions(arc)
+    # the first arc event still leaves the older rim events most of the weight and gives an
+    # estimate on the ball; 0.2 ms later the jump is beyond 1.5 + 0.1 px, and the fit seeded
+    # from that estimate is taken: the estimate stays on the ball
+    assert len(held) == 2
+    assert np.all(np.hypot(held["cx"] - 118.5, held["cy"] - 103.0) < 1.5)
+
+
+def test_an_estimate_beyond_the_speed_limit_is_not_taken_until_the_limit_has_grown():
+    t = fresh(ball_radius16=0, recency_us=0, max_age_us=5_000)
+    t.positions(ev([(40 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=0))
+    # 20 px away 10 ms later: 200 px in 0.01 s is 2,000 px/s, four times the limit
+    far = t.positions(ev([(60 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=10_000))
+    assert len(far) == 0
+    # the rejected estimate did not refresh the last one's stamp: 40 ms after it the limit
+    # (1.5 + 500 px/s × 40 ms = 21.5 px) covers the jump and the new cluster is taken
+    back = t.positions(ev([(60 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=40_000))
+    assert len(back) == 1 and back["cx"][0] == pytest.approx(61.0)
 
 
 def test_fresh_gate_and_reset():
