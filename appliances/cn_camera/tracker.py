@@ -39,19 +39,19 @@ slow ball (the latency tail the paper's tracker has):
   arc would lie on the sensor's outer ring (no LDSI unit there) or beyond, that side explains
   why it never fires and wins (the table's walls lie at the sensor's edge, where the ball stops);
 - still ball: the fit runs from two seeds, the cluster's mean and the previous estimate (when
-  recent, PRIOR_AGES × `max_age_us`, and near), and the one with the smaller residual wins: the
-  last events before the ball stops are often one arc, a few events, whose mean lies on the
-  rim; seeded from where the trajectory brought the ball the fit finds the centre on the right
-  side of the arc, and that estimate is held (a still ball makes no events, so no later window
-  replaces it);
+  near, however old: a ball does not jump), and the prior-seeded fit wins unless the other
+  fits clearly better (PRIOR_RES_FACTOR, PRIOR_RES_SLACK): the last events before the ball
+  stops, and the first of a ball that creeps off again, are often one short arc of a few
+  events, which a circle fits on either side about as well; seeded from where the trajectory
+  brought the ball the fit finds the centre on the right side of the arc, and that estimate is
+  held (a still ball makes no events, so no later window replaces it);
 - speed limit: an estimate farther from the previous one than a ball at `max_speed_px_s` can
-  roll in the time between them (plus STEP_SLACK_PX) is not taken; the prior-seeded fit is, if
-  it is within reach, else no estimate: the last one stands. When the ball stops against a wall
-  it bounces, and the last few events (one short arc, the weights all on them) fit a circle on
-  the wrong side as well as on the right one; a still ball is then held a radius or more off
-  (docs/bench_ldsi.md, "The speed limit"). A rejected estimate does not refresh the previous
-  one's stamp, so the limit grows with the time since and a track that is truly elsewhere is
-  taken up at the latest after PRIOR_AGES × `max_age_us`;
+  roll in the time between them (plus STEP_SLACK_PX) is not taken: the last one stands. A ball
+  that bounces off a wall as it stops leaves its last few events on one arc, with the recency
+  weights all on them, and the fit on the far side would hold it a radius off
+  (docs/bench_ldsi.md, "Still ball: the seed and the speed limit"). A rejected estimate does
+  not refresh the previous one's stamp, so the limit grows with the time since, and a track
+  that is truly elsewhere is taken up;
 - the stamp is the time of the newest event of the cluster: the estimate is the ball's position
   then (its error against the truth at that time is what `eplcell bench tracker` measures).
 """
@@ -168,8 +168,10 @@ def _track(ev, bt, bx, by, fill, radius, min_nb, centroid, out):
 
 #: fresh mode: a batch longer than this (µs of event time) is evaluated every EVAL_US
 EVAL_US = 1000
-#: the previous estimate seeds the circle fit while younger than this many max_age_us
-PRIOR_AGES = 4
+#: the fit seeded from the previous estimate wins unless the mean-seeded one's weighted mean
+#: squared residual (px²) is below (its own − PRIOR_RES_SLACK) / PRIOR_RES_FACTOR; with one short
+#: arc both are small and their order is noise (eplcell bench tracker on recordings of the cell)
+PRIOR_RES_FACTOR, PRIOR_RES_SLACK = 2.0, 0.25
 #: fixed-point iterations of the circle fit (from a seed near one arc it needs 5-8)
 FIT_ITERATIONS = 8
 _NO_PRIOR = -(1 << 62)
@@ -273,20 +275,16 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
                 stamp = rt[j]
     cx = sx / sw
     cy = sy / sw
-    prior = st[0] != _NO_PRIOR and newest - st[0] <= PRIOR_AGES * max_age
+    prior = st[0] != _NO_PRIOR
     # how far the ball can have gone since the last estimate (max_speed in px per µs)
     reach = STEP_SLACK_PX + max_speed * (newest - st[0]) if prior and max_speed > 0.0 else -1.0
-    alt_x = np.nan
-    alt_y = np.nan
     if r_px > 0.0 and nc >= 3:
-        # seeds: the weighted mean, and the previous estimate when it is recent and near; the
-        # fit with the smaller residual wins (a mirrored solution curves the other way)
+        # seeds: the weighted mean, and the previous estimate when it is near, which wins
+        # unless the other fits clearly better (a mirrored solution curves the other way)
         bx, by, best_r = _fit_circle(rx, ry, cl, wt, nc, sw, cx, cy, r_px)
         if prior and abs(fs[_F_CX] - cx) <= cluster and abs(fs[_F_CY] - cy) <= cluster:
             px, py, res = _fit_circle(rx, ry, cl, wt, nc, sw, fs[_F_CX], fs[_F_CY], r_px)
-            alt_x = px
-            alt_y = py
-            if res < best_r:
+            if res < PRIOR_RES_FACTOR * best_r + PRIOR_RES_SLACK:
                 bx, by, best_r = px, py, res
         # one flat arc fits a circle on either side alike; if the other side's rim would lie on
         # the sensor's border ring (no LDSI unit: it cannot fire), that side explains the arc
@@ -297,12 +295,7 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
         if abs(bx - cx) <= cluster and abs(by - cy) <= cluster:  # else: not a disc, keep the mean
             cx, cy = bx, by
     if reach >= 0.0 and np.hypot(cx - fs[_F_CX], cy - fs[_F_CY]) > reach:
-        # farther than the ball can have rolled: the prior-seeded fit if it is within reach,
-        # else no estimate (the last one stands; its stamp ages, so the gate opens again)
-        if np.hypot(alt_x - fs[_F_CX], alt_y - fs[_F_CY]) <= reach:
-            cx, cy = alt_x, alt_y
-        else:
-            return n_out
+        return n_out  # farther than the ball can have rolled: the last estimate stands
     st[0] = stamp
     fs[_F_CX] = cx
     fs[_F_CY] = cy

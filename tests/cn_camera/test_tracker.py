@@ -178,26 +178,52 @@ def test_still_ball_the_previous_estimate_picks_the_side_of_a_straight_arc():
     assert len(t.positions(ev([]))) == 0
 
 
-def test_a_ball_that_bounces_as_it_stops_is_held_where_it_was_not_a_radius_off():
+def test_a_short_arc_after_the_ball_stops_is_fitted_on_the_side_the_ball_came_from():
     # the whole ball seen at (118.5, 103), against a wall on its right (the sensor's x = 125)
     whole = rim(118.5, 103.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
-    # it bounces and stops: the last events are three on its left rim, 30 ms later, and the
-    # recency weights put everything on them (a recorded case, the (380, 20) mm corner)
+    # it bounces and stops: the last events are three on its left rim, 30 ms later, with the
+    # recency weights all on them (a recorded case, the (380, 20) mm corner); a circle through
+    # three points of a short arc fits on either side, and the fit seeded from the previous
+    # estimate is taken (no speed limit needed here: it is off)
     arc = _spaced([(113, 104), (112, 103), (114, 103)], 30_000, 100)
-    free = fresh(max_speed_px_s=0)
-    free.positions(whole)
-    jumped = free.positions(arc)[-1]
-    # a circle through three points of a short arc fits on either side: without the limit the
-    # estimate lands ~6 px off, on the far side of the arc
-    assert np.hypot(jumped["cx"] - 118.5, jumped["cy"] - 103.0) > 4.0
-    limited = fresh()  # the node's default limit, 500 px/s
-    limited.positions(whole)
-    held = limited.positions(arc)
-    # the first arc event still leaves the older rim events most of the weight and gives an
-    # estimate on the ball; 0.2 ms later the jump is beyond 1.5 + 0.1 px, and the fit seeded
-    # from that estimate is taken: the estimate stays on the ball
-    assert len(held) == 2
+    t = fresh(max_speed_px_s=0)
+    t.positions(whole)
+    held = t.positions(arc)
+    assert len(held) >= 1
     assert np.all(np.hypot(held["cx"] - 118.5, held["cy"] - 103.0) < 1.5)
+
+
+def test_the_previous_estimate_seeds_the_fit_however_old_it_is():
+    # a ball seen whole at (9, 23), near the sensor's left edge, then still for 0.4 s; it creeps
+    # off again and its right rim fires first, four events on a short arc (a recorded case, the
+    # (20, 280) mm corner, where the seed was 0.39 s old and a 0.2 s age limit dropped it)
+    whole = rim(9.0, 23.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
+    arc = _spaced([(15, 23), (14, 23), (16, 24), (15, 21)], 400_000, 300)
+    seeded = fresh()
+    seeded.positions(whole)
+    pos = seeded.positions(arc)
+    assert len(pos) == 1 and np.hypot(pos["cx"][0] - 9.0, pos["cy"][0] - 23.0) < 1.0
+    # without a previous estimate the same arc fits a circle on its far side
+    alone = fresh().positions(arc)
+    assert np.hypot(alone["cx"][0] - 9.0, alone["cy"][0] - 23.0) > 6.0
+
+
+def test_an_arc_that_curves_the_other_way_does_not_move_the_ball_faster_than_it_rolls():
+    whole = rim(118.5, 103.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
+    # 1.5 ms later a quarter rim of a disc 9 px off (the events of a bounce, all the weight on
+    # them): it fits far better than any circle on the near side
+    arc = rim(112.0, 97.0, 6.25, np.radians(np.linspace(0, 90, 16)), 2_000, 20)
+    free = fresh(recency_us=500, max_speed_px_s=0)
+    free.positions(whole)
+    moved = free.positions(arc)[-1]
+    assert np.hypot(moved["cx"] - 118.5, moved["cy"] - 103.0) > 6.0  # 9 px in 2.3 ms
+    limited = fresh(recency_us=500)  # the node's default limit: 500 px/s, + 1.5 px
+    limited.positions(whole)
+    pos = limited.positions(arc)
+    # the first arc event still leaves the rim most of the weight; the jump after it is beyond
+    # 1.5 + 0.5 px/ms × 0.3 ms and is not taken: the last estimate stands
+    assert len(pos) == 1
+    assert np.hypot(pos["cx"][0] - 118.5, pos["cy"][0] - 103.0) < 1.5
 
 
 def test_an_estimate_beyond_the_speed_limit_is_not_taken_until_the_limit_has_grown():
