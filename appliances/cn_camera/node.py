@@ -49,6 +49,7 @@ from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
 from epl.clock import mono_ns, now_ns
+from epl.dll.ring import SampleRing, sorted_stats
 from epl.constants import NMTState as S
 from epl.constants import SdoAbortCode as A
 from epl.device import CnAppHooks, CnDevice
@@ -101,18 +102,16 @@ class AppCounters:
     param_writes: int = 0
     held_back: int = 0  # steps deferred because our PReq was due
     delivered: int = 0  # new positions written to the TPDO objects (one per batch at most)
-    cost_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
-    cost_n: int = 0
-    age_ns: np.ndarray = field(default_factory=lambda: np.zeros(COST_RING, np.int64), repr=False)
-    age_n: int = 0
+    #: per batch: its cost (LDSI + tracker + process image) and its newest event's age, ns
+    cost: SampleRing = field(default_factory=lambda: SampleRing(COST_RING), repr=False)
+    age: SampleRing = field(default_factory=lambda: SampleRing(COST_RING), repr=False)
     #: the algorithm's own cost: thread CPU time of mask + LDSI + tracker, and each stage's
     #: share of it (wall time inside the stage: perf_counter, cheap; the CPU clock is not)
     algo_cpu_ns: int = 0
     stage_ns: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STAGES, 0))
     #: where a delivered position's latency goes, per position (rings of LAT_RING, ns)
-    lat: dict[str, np.ndarray] = field(default_factory=lambda: {
-        k: np.zeros(LAT_RING, np.int64) for k in LATENCY_PARTS}, repr=False)
-    lat_n: int = 0
+    lat: dict[str, SampleRing] = field(default_factory=lambda: {
+        k: SampleRing(LAT_RING) for k in LATENCY_PARTS}, repr=False)
 
 
 class CameraApp:
@@ -258,12 +257,10 @@ class CameraApp:
                     if sent_ns and received_ns:
                         self._unsent = (stamp, sent_ns, received_ns, self.clock_ns())
                 v[K_STAMP] = stamp
-        c.cost_ns[c.cost_n % COST_RING] = time.perf_counter_ns() - t0
-        c.cost_n += 1
+        c.cost.append(time.perf_counter_ns() - t0)
         if len(events):
             # how old the newest event is when the CN gets to it (plant lag + bus + queue)
-            c.age_ns[c.age_n % COST_RING] = self.clock_ns() - int(events["t"][-1]) * 1000
-            c.age_n += 1
+            c.age.append(self.clock_ns() - int(events["t"][-1]) * 1000)
 
     def pres_sent(self) -> None:
         """Our PReq came, so the PRes carrying the last position has left: its latency parts
@@ -274,12 +271,11 @@ class CameraApp:
         self._unsent = None
         stamp, sent, received, done = u
         c = self.counters
-        k = c.lat_n % LAT_RING
-        c.lat["plant_batching"][k] = sent - stamp
-        c.lat["bus"][k] = received - sent
-        c.lat["camera"][k] = done - received
-        c.lat["wait_for_preq"][k] = self.clock_ns() - done
-        c.lat_n += 1
+        lat = c.lat
+        lat["plant_batching"].append(sent - stamp)
+        lat["bus"].append(received - sent)
+        lat["camera"].append(done - received)
+        lat["wait_for_preq"].append(self.clock_ns() - done)
 
     def reset(self) -> None:
         """As after power-up: potentials, tracker window and position (counters keep going)."""
@@ -315,14 +311,14 @@ class CameraApp:
         """Cost per batch (LDSI + tracker + process image; ``which="cost"``) or age of a batch's
         newest event when processed (``"age"``) over the last COST_RING samples, µs."""
         c = self.counters
-        return _ring_stats(getattr(c, f"{which}_ns"), getattr(c, f"{which}_n"))
+        return sorted_stats(np.sort(getattr(c, which).newest()))
 
     def latency_parts_us(self, final: bool = False) -> dict[str, dict[str, float]]:
         """Each part of a delivered position's latency (LATENCY_PARTS), µs: over the newest
         COST_RING positions, or (``final``, a run's last status) over all LAT_RING kept."""
         c = self.counters
         window = LAT_RING if final else COST_RING
-        return {k: _ring_stats(c.lat[k], c.lat_n, window) for k in LATENCY_PARTS}
+        return {k: sorted_stats(np.sort(c.lat[k].newest(window))) for k in LATENCY_PARTS}
 
     def algorithm(self) -> dict:
         """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and
@@ -426,19 +422,6 @@ class CameraNode:
         for fn in self._closing:
             fn()
         log.info("cn_camera: %s", {k: v for k, v in self.app.snapshot().items() if k != "ldsi"})
-
-
-def _ring_stats(ring: np.ndarray, total: int, window: int | None = None) -> dict[str, float]:
-    """p50 / p99 / max / mean of the newest min(total, len(ring), window) samples of a ns ring
-    (`total` written so far), in µs; ``n``: the samples summarised."""
-    size = len(ring)
-    n = min(total, size, window or size)
-    if not n:
-        return {"n": 0}
-    end = total % size
-    a = np.sort(ring[np.arange(end - n, end) % size]) / 1000
-    return {"n": int(n), "p50": float(a[n // 2]), "p99": float(a[int(n * 0.99)]),
-            "max": float(a[-1]), "mean": float(a.mean())}
 
 
 def warm_up() -> None:

@@ -10,17 +10,17 @@ estimate from the cycle grid. Two figures per used sample:
 * ``arrival_to_preq``: when the sample reached the panel (the camera's PRes received, or the
   Modbus write accepted) -> PReq sent: the panel's own share.
 
-Values go into preallocated rings (no allocation in the cycle); statistics are computed by the
-side thread that writes the app status.
+Values go into preallocated rings (epl.dll.ring.SampleRing: no allocation in the cycle);
+statistics are computed by the side thread that writes the app status.
 """
 from __future__ import annotations
 
-from array import array
 from typing import Any
 
 import numpy as np
 
 from epl.clock import now_ns
+from epl.dll.ring import SampleRing, sorted_stats
 
 RING = 1 << 15
 #: the samples a live summary covers (the newest): sorting them holds the GIL ~0.1 ms; the
@@ -33,17 +33,21 @@ _HIST_EDGES_NS = np.array([e * 1000 for e in HIST_EDGES_US])
 
 
 class LatencyRecorder:
-    __slots__ = ("sensor", "arrival", "n", "_pending", "_stamp", "_arrival", "_marked", "clock")
+    __slots__ = ("sensor", "arrival", "_pending", "_stamp", "_arrival", "_marked", "clock")
 
     def __init__(self, clock=now_ns) -> None:
-        self.sensor = array("q", bytes(8 * RING))
-        self.arrival = array("q", bytes(8 * RING))
-        self.n = 0
+        self.sensor = SampleRing(RING)  # sensor stamp -> PReq, ns
+        self.arrival = SampleRing(RING)  # arrival -> PReq, ns (-1: the sample had none)
         self._pending = False
         self._stamp = 0
         self._arrival = 0
         self._marked = 0
         self.clock = clock
+
+    @property
+    def n(self) -> int:
+        """Samples recorded so far."""
+        return self.sensor.count
 
     def pending(self, stamp_ns: int, arrival_ns: int) -> None:
         """A new sample went into the drive's next PReq (called by the control loop)."""
@@ -64,30 +68,13 @@ class LatencyRecorder:
             return
         t = self.clock() if t_ns is None else t_ns
         self._pending = False
-        k = self.n & (RING - 1)
-        self.sensor[k] = t - self._stamp
-        self.arrival[k] = t - self._arrival if self._arrival else -1
-        self.n += 1
+        self.sensor.append(t - self._stamp)
+        self.arrival.append(t - self._arrival if self._arrival else -1)
 
     def arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
-        """(samples so far, sensor_to_preq, arrival_to_preq) ns: numpy views of the rings'
-        filled part (any order, no copy; an arrival of -1: the sample had none)."""
-        m = min(self.n, RING)
-        return (self.n, np.frombuffer(self.sensor, dtype=np.int64)[:m],
-                np.frombuffer(self.arrival, dtype=np.int64)[:m])
-
-    def values(self) -> tuple[list[int], list[int]]:
-        """(sensor_to_preq, arrival_to_preq) ns of the last up to RING samples (any order)."""
-        m = min(self.n, RING)
-        return list(self.sensor[:m]), [a for a in self.arrival[:m] if a >= 0]
-
-    def newest(self, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """(sensor_to_preq, arrival_to_preq) ns of the newest `count` samples (copies)."""
-        m = min(self.n, RING, count)
-        end = self.n & (RING - 1)
-        idx = (np.arange(end - m, end)) & (RING - 1)
-        return (np.frombuffer(self.sensor, dtype=np.int64)[idx],
-                np.frombuffer(self.arrival, dtype=np.int64)[idx])
+        """(samples so far, sensor_to_preq, arrival_to_preq) ns of the retained samples, oldest
+        first (copies; an arrival of -1: the sample had none)."""
+        return self.n, self.sensor.newest(), self.arrival.newest()
 
     def stats(self, final: bool = False) -> dict[str, Any]:
         """Summaries for the app status (side thread): the newest LIVE_WINDOW samples, or the
@@ -95,20 +82,13 @@ class LatencyRecorder:
         few hundred µs and a sort holds it: sorting Python lists of a full ring held it ~10 ms,
         four times a second, and the MN skipped cycles each time (docs/BENCHMARKS.md, "The
         panel's status snapshot")."""
-        s, a = self.newest(RING if final else LIVE_WINDOW)
-        s = np.sort(s)
+        window = RING if final else LIVE_WINDOW
+        s = np.sort(self.sensor.newest(window))
+        a = self.arrival.newest(window)
         a = np.sort(a[a >= 0])
-        return {"samples": self.n, "sensor_to_preq_us": _sorted_stats_us(s),
-                "arrival_to_preq_us": _sorted_stats_us(a),
+        return {"samples": self.n, "sensor_to_preq_us": sorted_stats(s),
+                "arrival_to_preq_us": sorted_stats(a),
                 "sensor_to_preq_hist": _sorted_histogram_us(s)}
-
-
-def _sorted_stats_us(v: np.ndarray) -> dict[str, float]:
-    n = len(v)
-    if not n:
-        return {"n": 0, "p50": 0.0, "p99": 0.0, "max": 0.0}
-    return {"n": n, "p50": int(v[n // 2]) / 1000, "p99": int(v[min(n - 1, int(n * 0.99))]) / 1000,
-            "max": int(v[-1]) / 1000}
 
 
 def _sorted_histogram_us(v: np.ndarray) -> dict[str, list]:

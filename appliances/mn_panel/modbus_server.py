@@ -22,7 +22,6 @@ import asyncio
 import logging
 import math
 import threading
-from array import array
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -34,6 +33,7 @@ from pymodbus.simulator import DataType, SimData, SimDevice
 from appliances.common import modbus_map as mm
 from appliances.common.modbus_map import PANEL, PARAMS, RESULT, Access, BlobStatus
 from epl.clock import mono_ns, now_ns
+from epl.dll.ring import SampleRing
 
 log = logging.getLogger(__name__)
 
@@ -98,9 +98,8 @@ class VisionModbusServer:
         self._fix: VisionFix | None = None
         self._fix_mono = 0
         self._stale = True
-        self._ring_ts = array("q", bytes(8 * _LATENCY_RING))  # frame_ts of the last results
-        self._ring_rx = array("q", bytes(8 * _LATENCY_RING))  # and when each was accepted
-        self._lat_n = 0
+        self._ring_ts = SampleRing(_LATENCY_RING)  # frame_ts of the last results
+        self._ring_rx = SampleRing(_LATENCY_RING)  # and when each was accepted
         self.native_thread_id: int | None = None  # for per-thread CPU accounting (psutil)
         self._writable = bytearray(mm.MAP_END + 1)  # 1 where a client may write
         self._starts = bytearray(mm.MAP_END + 1)  # 1 where a field starts
@@ -166,11 +165,7 @@ class VisionModbusServer:
 
     def update_log(self) -> tuple[list[int], list[int]]:
         """(frame_ts_ns, received_ns) of the last (up to 16384) accepted results, oldest first."""
-        n, k = self._lat_n, self._lat_n % _LATENCY_RING
-        ts, rx = self._ring_ts, self._ring_rx
-        if n <= _LATENCY_RING:
-            return list(ts[:n]), list(rx[:n])
-        return list(ts[k:]) + list(ts[:k]), list(rx[k:]) + list(rx[:k])
+        return self._ring_ts.newest().tolist(), self._ring_rx.newest().tolist()
 
     def latencies_ns(self) -> list[int]:
         """received_ns − frame_ts_ns of the last (up to 16384) accepted results."""
@@ -328,10 +323,8 @@ class VisionModbusServer:
         self._fix = VisionFix(x, y, raw["frame_ts"], status, recv)  # one reference: atomic
         self._fix_mono = mono_ns()
         self._stale = False
-        k = self._lat_n % _LATENCY_RING
-        self._ring_ts[k] = min(raw["frame_ts"], (1 << 63) - 1)
-        self._ring_rx[k] = recv
-        self._lat_n += 1
+        self._ring_ts.append(min(raw["frame_ts"], (1 << 63) - 1))
+        self._ring_rx.append(recv)
         self.stats.updates += 1
 
     def _refresh_panel(self) -> None:

@@ -2,7 +2,8 @@
 
 The cycle appends one integer per event (a few hundred ns); a side thread summarises the
 last N samples with numpy in microseconds, instead of copying and sorting Python lists while
-holding the GIL the cycle needs.
+holding the GIL the cycle needs. The MN keeps one per CN (PReq -> PRes), the panel its
+latencies and the Modbus updates, the camera its batch costs and latency parts.
 """
 from __future__ import annotations
 
@@ -32,6 +33,13 @@ class SampleRing:
         n = min(self.count, self._mask + 1)
         return np.frombuffer(self._buf, dtype=np.int64, count=n).copy()
 
+    def newest(self, n: int | None = None) -> np.ndarray:
+        """The newest ``n`` retained samples (all, if None), oldest first (a copy)."""
+        size = self._mask + 1
+        m = min(self.count, size) if n is None else max(min(self.count, size, n), 0)
+        end = self.count & self._mask
+        return np.frombuffer(self._buf, dtype=np.int64)[np.arange(end - m, end) & self._mask]
+
     def __len__(self) -> int:
         return min(self.count, self._mask + 1)
 
@@ -47,3 +55,13 @@ class SampleRing:
         part = np.partition(v, (i50, i99, n - 1))
         return {"p50": float(part[i50]) * scale, "p99": float(part[i99]) * scale,
                 "max": float(part[n - 1]) * scale, "mean": float(v.mean()) * scale}
+
+
+def sorted_stats(v: np.ndarray, per: float = 1000.0) -> dict[str, float]:
+    """n, p50 (v[n // 2]), p99 (v[int(0.99 n)]), max and mean of sorted samples, divided by
+    ``per`` (default ns -> µs); zeros for none."""
+    n = len(v)
+    if not n:
+        return {"n": 0, "p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
+    return {"n": n, "p50": float(v[n // 2]) / per, "p99": float(v[int(n * 0.99)]) / per,
+            "max": float(v[-1]) / per, "mean": float(v.mean()) / per}

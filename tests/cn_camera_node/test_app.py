@@ -335,13 +335,14 @@ def test_algorithm_cost_and_latency_parts_are_measured(stream) -> None:
 
 
 def test_ring_stats_cover_the_newest_samples_after_the_ring_wraps() -> None:
-    from appliances.cn_camera.node import _ring_stats
-    ring = np.zeros(8, np.int64)
-    for total, v in enumerate(range(1000, 13000, 1000), start=1):  # 12 samples into 8 slots
-        ring[(total - 1) % 8] = v
-    assert _ring_stats(ring, 12) == {"n": 8, "p50": 9.0, "p99": 12.0, "max": 12.0,
-                                     "mean": 8.5}
-    # the newest 3: 10, 11, 12 µs, wherever they sit in the ring
-    assert _ring_stats(ring, 12, window=3) == {"n": 3, "p50": 11.0, "p99": 12.0, "max": 12.0,
-                                               "mean": 11.0}
-    assert _ring_stats(ring, 0) == {"n": 0}
+    from epl.dll.ring import SampleRing, sorted_stats
+    ring = SampleRing(8)
+    for v in range(1000, 13000, 1000):  # 12 samples into 8 slots
+        ring.append(v)
+    assert sorted_stats(np.sort(ring.newest())) == {"n": 8, "p50": 9.0, "p99": 12.0,
+                                                    "max": 12.0, "mean": 8.5}
+    # the newest 3: 10, 11, 12 µs, wherever they sit in the ring, oldest first
+    assert ring.newest(3).tolist() == [10_000, 11_000, 12_000]
+    assert sorted_stats(np.sort(ring.newest(3))) == {"n": 3, "p50": 11.0, "p99": 12.0,
+                                                     "max": 12.0, "mean": 11.0}
+    assert sorted_stats(SampleRing(8).newest())["n"] == 0

@@ -206,8 +206,8 @@ def test_latency_is_recorded_when_the_preq_leaves(panel, clock) -> None:
     clock.t += 700_000  # the next SoC, then the drive's PReq
     loop.latency.sent()
     loop.latency.sent()  # a second PReq without a new sample records nothing
-    s, a = loop.latency.values()
-    assert s == [2_700_000] and a == [1_000_000]
+    n, s, a = loop.latency.arrays()
+    assert n == 1 and s.tolist() == [2_700_000] and a.tolist() == [1_000_000]
 
 
 def test_io_gets_path_speed_light_and_a_reset_pulse(panel, clock) -> None:

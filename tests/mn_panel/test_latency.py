@@ -20,7 +20,7 @@ def _reference(values_ns) -> dict:
     v = sorted(int(x) for x in values_ns)
     n = len(v)
     return {"n": n, "p50": v[n // 2] / 1000, "p99": v[min(n - 1, int(n * 0.99))] / 1000,
-            "max": v[-1] / 1000}
+            "max": v[-1] / 1000, "mean": pytest.approx(sum(v) / n / 1000)}
 
 
 def _reference_hist(values_ns) -> list[int]:
