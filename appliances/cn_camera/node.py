@@ -412,11 +412,8 @@ class CameraNode:
             self.app.pres_sent()
         return self.app.step()
 
-    def snapshot(self) -> dict:
-        return self.app.snapshot()
-
-    def final_snapshot(self) -> dict:
-        return self.app.snapshot(final=True)
+    def snapshot(self, final: bool = False) -> dict:
+        return self.app.snapshot(final)
 
     def close(self) -> None:
         for fn in self._closing:

@@ -413,7 +413,8 @@ class Tracker:
             cluster = max(p.centroid, math.ceil(2 * r_px) + 3) if r_px > 0 else p.centroid
             n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
                              p.min_neighbours, cluster, p.max_age_us, float(p.recency_us),
-                             r_px, p.max_speed_px_s / 1e6, float(self.width), float(self.height), out)
+                             r_px, p.max_speed_px_s / 1e6,  # px/s -> px/µs
+                             float(self.width), float(self.height), out)
             return out[:n]
         out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,

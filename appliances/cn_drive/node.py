@@ -267,7 +267,7 @@ class DriveNode:
             s.stopped_ns, self._resting = t, True
 
     # -- status -----------------------------------------------------------------------------
-    def snapshot(self) -> dict:
+    def snapshot(self, final: bool = False) -> dict:  # the last write: the same figures
         d = self.drive
         axes = []
         for a in d.axes:

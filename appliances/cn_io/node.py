@@ -375,7 +375,7 @@ class IoNode:
         self.program.idle()
         return False  # the TPDO is packed after each PReq anyway
 
-    def snapshot(self) -> dict:
+    def snapshot(self, final: bool = False) -> dict:  # the last write: the same figures
         r = self.chain.relay
         return {"program": asdict(self.program.stats), "safety": asdict(self.chain.stats),
                 "relay": {"state": self.chain.state.name, "closed": self.chain.closed,

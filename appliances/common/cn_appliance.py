@@ -43,16 +43,16 @@ class CnApplication(Protocol):
 
     ``app_hooks()``: what it gives its device (epl.device.CnAppHooks: the RPDO listener, the
     step, the NMT listener, the descriptors that wake the node's loop), asked once, before the
-    loop starts. ``snapshot()``: its figures as a JSON-able dict, called from the status
-    thread (never from the cycle) for ``<name>.app.json``; an application may add
-    ``final_snapshot()`` for the run's last write (figures too costly to compute live: the
-    camera's latency parts over the whole run). ``close()``: stop its threads and
+    loop starts. ``snapshot(final)``: its figures as a JSON-able dict, called from the status
+    thread (never from the cycle) for ``<name>.app.json``; ``final=True`` for the run's last
+    write, which may cover what is too costly to compute live (the camera's latency parts over
+    the whole run). ``close()``: stop its threads and
     undeclare its zenoh publishers and subscribers (the session itself is the appliance's).
     """
 
     def app_hooks(self) -> CnAppHooks: ...
 
-    def snapshot(self) -> dict: ...
+    def snapshot(self, final: bool = False) -> dict: ...
 
     def close(self) -> None: ...
 
@@ -143,7 +143,7 @@ def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOpt
         try:
             device.attach(app.app_hooks())
             status = StatusWriter(app_status_path(options.status_file), app.snapshot,
-                                  final=getattr(app, "final_snapshot", None))
+                                  final=lambda: app.snapshot(final=True))
             status.start()
             log.info("%s: node %d, zenoh %s", appliance.name, options.node_id,
                      ", ".join(zenoh.zenoh_connect))
