@@ -21,9 +21,10 @@ Two additions of ours, each with a value that turns it off and gives the paper's
   (a moving disc fires at its leading and trailing edges), one radius (~6 px, ~19 mm on the
   table) off its centre; the mean over both edges is within ~2 px of it (docs/bench_ldsi.md).
 
-The fresh mode (`mode` = 1; 0, the default until `eplcell compare` shows the fresh mode better
-in the cell, is the paper's windows above): the position is a function of fresh events, because a window that waits for 20 events waits tens of ms for a
-slow ball (the latency tail the paper's tracker has):
+The fresh mode (`mode` = 1, the node's default since `eplcell compare` showed it better in the
+cell; 0 is the paper's windows above): the position is a function of fresh events, because a
+window that waits for 20 events waits tens of ms for a slow ball (the latency tail the paper's
+tracker has):
 
 - a sliding window: the newest `window` filtered events, and of those only the ones at most
   `max_age_us` older than the newest (bounded in count and in time); it is evaluated after each

@@ -229,7 +229,7 @@ def test_an_arc_that_curves_the_other_way_does_not_move_the_ball_faster_than_it_
 def test_an_estimate_beyond_the_speed_limit_is_not_taken_until_the_limit_has_grown():
     t = fresh(ball_radius16=0, recency_us=0, max_age_us=5_000)
     t.positions(ev([(40 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=0))
-    # 20 px away 10 ms later: 200 px in 0.01 s is 2,000 px/s, four times the limit
+    # 20 px away 10 ms later: 20 px in 0.01 s is 2,000 px/s, four times the limit
     far = t.positions(ev([(60 + i % 3, 40 + i // 3 % 3) for i in range(9)], t0=10_000))
     assert len(far) == 0
     # the rejected estimate did not refresh the last one's stamp: 40 ms after it the limit
