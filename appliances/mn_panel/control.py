@@ -31,6 +31,7 @@ from typing import Callable, Mapping, Protocol
 
 from appliances.cn_drive.process_data import to_units
 from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
+from appliances.common.geometry import BALL_RADIUS_MM
 from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.drive_master import AxisMaster
@@ -77,6 +78,23 @@ def camera_px_per_unit(peer: Peer) -> float:
 
 def _clip_i32(v: int) -> int:
     return _I32[0] if v < _I32[0] else _I32[1] if v > _I32[1] else v
+
+
+def onto_table(x: float, y: float, r: float = BALL_RADIUS_MM) -> tuple[float, float]:
+    """A ball estimate (table mm) brought onto where a ball's centre can be: one radius inside
+    the walls.
+
+    An estimate at most one radius beyond that is the tracker's error (a fit on the wrong side
+    of a short arc, a ball against a wall): the nearest possible centre is closer to the true
+    one than the estimate, whatever the error (the true centre is in that rectangle), so it is
+    taken. Farther out it is no estimate of this ball and is left as it is, for the workspace
+    check to refuse or not.
+    """
+    cx = min(max(x, r), TABLE_X_MM - r)
+    cy = min(max(y, r), TABLE_Y_MM - r)
+    if (cx - x) ** 2 + (cy - y) ** 2 > r * r:
+        return x, y
+    return cx, cy
 
 
 @dataclass
@@ -180,7 +198,7 @@ class PanelLoop:
                     err = PanelError.STALE
                 elif stamp != self._used_stamp:
                     s = self.cam_scale
-                    x, y = self.p2t(v[k["x"]] * s, v[k["y"]] * s)
+                    x, y = onto_table(*self.p2t(v[k["x"]] * s, v[k["y"]] * s))
                     sample = (x, y, stamp, self.event_arrival_ns())
         elif src == Source.FRAME:
             fix = self.frame_source() if self.frame_source is not None else None
@@ -194,7 +212,8 @@ class PanelLoop:
                 if now - stamp > v[kc["MaxAgeFrame_U32"]] * 1000:
                     err = PanelError.STALE
                 elif stamp != self._used_stamp:
-                    sample = (fix.x_mm, fix.y_mm, stamp, fix.received_ns)
+                    x, y = onto_table(fix.x_mm, fix.y_mm)
+                    sample = (x, y, stamp, fix.received_ns)
         elif src == Source.MANUAL:
             stamp = self._manual_stamp
             if stamp != self._used_stamp:

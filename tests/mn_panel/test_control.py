@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from appliances.common.cia402 import State
 from appliances.cn_drive.process_data import UNITS_PER_RAD
-from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
+from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA, TABLE_X_MM, TABLE_Y_MM
 from appliances.mn_panel.calibration import PixelToTable
-from appliances.mn_panel.control import RESET_PULSE_CYCLES, camera_px_per_unit
+from appliances.mn_panel.control import RESET_PULSE_CYCLES, camera_px_per_unit, onto_table
 from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.modbus_server import VisionFix
 from appliances.common.modbus_map import BlobStatus
@@ -66,6 +66,30 @@ def test_enable_sequence_and_homing_with_the_real_drive_model(panel, clock) -> N
     assert loop.values[status_key("DriveHomed_U8")] == 0b11
 
 
+@settings(max_examples=300, deadline=None)
+@given(ex=st.floats(-60.0, 460.0), ey=st.floats(-60.0, 360.0),
+       tx=st.floats(BALL_RADIUS_MM, TABLE_X_MM - BALL_RADIUS_MM),
+       ty=st.floats(BALL_RADIUS_MM, TABLE_Y_MM - BALL_RADIUS_MM))
+def test_an_estimate_just_off_the_table_is_brought_onto_it_and_never_farther_from_the_ball(
+        ex, ey, tx, ty) -> None:
+    x, y = onto_table(ex, ey)
+    r = BALL_RADIUS_MM
+    inside = r <= ex <= TABLE_X_MM - r and r <= ey <= TABLE_Y_MM - r
+    if inside:
+        assert (x, y) == (ex, ey)
+    moved = math.hypot(x - ex, y - ey)
+    assert moved <= r + 1e-9  # at most one radius: farther out it is left alone
+    if moved:
+        assert r <= x <= TABLE_X_MM - r and r <= y <= TABLE_Y_MM - r
+    # wherever the ball truly is, the result is no farther from it than the estimate
+    assert math.hypot(x - tx, y - ty) <= math.hypot(ex - tx, ey - ty) + 1e-9
+
+
+def test_an_estimate_far_off_the_table_is_left_for_the_workspace_check() -> None:
+    assert onto_table(-100.0, 150.0) == (-100.0, 150.0)
+    assert onto_table(385.0, 10.0) == (380.0, 20.0)  # 11 mm off: the corner's centre
+
+
 # the fixture is shared by the examples on purpose: the loop must keep following new samples
 @settings(max_examples=150, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -80,9 +104,10 @@ def test_targets_forward_kinematics_back_to_the_ball_within_1um(panel, clock, x,
     raw = put_ball(loop, peers, clock, u, v)
     loop.step()
     s = camera_px_per_unit(peers["cn_camera"])
-    # the ball where the camera model (numpy, geometry.py) puts the transmitted pixel
-    bx, by = (float(a) for a in EVENT_CAMERA.pixel_to_table(raw[0] * s, raw[1] * s,
-                                                            BALL_RADIUS_MM))
+    # the ball where the camera model (numpy, geometry.py) puts the transmitted pixel, brought
+    # onto where a ball's centre can be (one radius inside the walls)
+    bx, by = onto_table(*(float(a) for a in EVENT_CAMERA.pixel_to_table(raw[0] * s, raw[1] * s,
+                                                                         BALL_RADIUS_MM)))
     t1, t2 = drive_targets(loop)
     fx, fy = KIN.forward(t1 / UNITS_PER_RAD, t2 / UNITS_PER_RAD)
     assert math.hypot(fx - bx, fy - by) < 1e-3, (x, y, fx - bx, fy - by)
