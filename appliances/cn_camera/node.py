@@ -49,7 +49,7 @@ from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
 from epl.clock import mono_ns, now_ns
-from epl.dll.ring import SampleRing, sorted_stats
+from epl.dll.ring import SampleRing
 from epl.constants import NMTState as S
 from epl.constants import SdoAbortCode as A
 from epl.device import CnAppHooks, CnDevice
@@ -311,14 +311,14 @@ class CameraApp:
         """Cost per batch (LDSI + tracker + process image; ``which="cost"``) or age of a batch's
         newest event when processed (``"age"``) over the last COST_RING samples, µs."""
         c = self.counters
-        return sorted_stats(np.sort(getattr(c, which).newest()))
+        return getattr(c, which).summary()
 
     def latency_parts_us(self, final: bool = False) -> dict[str, dict[str, float]]:
         """Each part of a delivered position's latency (LATENCY_PARTS), µs: over the newest
         COST_RING positions, or (``final``, a run's last status) over all LAT_RING kept."""
         c = self.counters
         window = LAT_RING if final else COST_RING
-        return {k: sorted_stats(np.sort(c.lat[k].newest(window))) for k in LATENCY_PARTS}
+        return {k: c.lat[k].summary(window) for k in LATENCY_PARTS}
 
     def algorithm(self) -> dict:
         """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and

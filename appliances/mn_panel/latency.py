@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from epl.clock import now_ns
-from epl.dll.ring import SampleRing, sorted_stats
+from epl.dll.ring import SampleRing, order_stats
 
 RING = 1 << 15
 #: the samples a live summary covers (the newest): sorting them holds the GIL ~0.1 ms; the
@@ -85,9 +85,9 @@ class LatencyRecorder:
         window = RING if final else LIVE_WINDOW
         s = np.sort(self.sensor.newest(window))
         a = self.arrival.newest(window)
-        a = np.sort(a[a >= 0])
-        return {"samples": self.n, "sensor_to_preq_us": sorted_stats(s),
-                "arrival_to_preq_us": sorted_stats(a),
+        a = a[a >= 0]
+        return {"samples": self.n, "sensor_to_preq_us": order_stats(s, is_sorted=True),
+                "arrival_to_preq_us": order_stats(a),
                 "sensor_to_preq_hist": _sorted_histogram_us(s)}
 
 

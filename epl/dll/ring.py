@@ -43,25 +43,23 @@ class SampleRing:
     def __len__(self) -> int:
         return min(self.count, self._mask + 1)
 
-    def summary(self, scale: float = 1e-3) -> dict[str, float]:
-        """p50, p99, max, mean of the retained samples, times ``scale`` (default ns → µs)."""
-        v = self.values()
-        if v.size == 0:
-            return {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
-        # order statistics by partition (O(n)), not percentile's sort: the status thread
-        # summarises every CN's ring four times a second and holds the GIL the cycle needs
-        n = v.size
-        i50, i99 = (n - 1) // 2, min(n - 1, (99 * n) // 100)
-        part = np.partition(v, (i50, i99, n - 1))
-        return {"p50": float(part[i50]) * scale, "p99": float(part[i99]) * scale,
-                "max": float(part[n - 1]) * scale, "mean": float(v.mean()) * scale}
+    def summary(self, n: int | None = None, per: float = 1000.0) -> dict[str, float]:
+        """order_stats of the newest ``n`` retained samples (all, if None), divided by ``per``
+        (default ns -> µs)."""
+        return order_stats(self.values() if n is None else self.newest(n), per)
 
 
-def sorted_stats(v: np.ndarray, per: float = 1000.0) -> dict[str, float]:
-    """n, p50 (v[n // 2]), p99 (v[int(0.99 n)]), max and mean of sorted samples, divided by
-    ``per`` (default ns -> µs); zeros for none."""
+def order_stats(v: np.ndarray, per: float = 1000.0, *, is_sorted: bool = False
+                ) -> dict[str, float]:
+    """n, p50 (the n // 2-th smallest), p99 (the 99 n // 100-th), max and mean of the samples,
+    divided by ``per``; zeros for none. Unsorted samples are partitioned (O(n)), not sorted: the
+    status thread summarises every CN's ring four times a second and holds the GIL the cycle
+    needs; pass ``is_sorted`` for samples the caller sorted anyway (the panel's histogram)."""
     n = len(v)
     if not n:
         return {"n": 0, "p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
-    return {"n": n, "p50": float(v[n // 2]) / per, "p99": float(v[int(n * 0.99)]) / per,
-            "max": float(v[-1]) / per, "mean": float(v.mean()) / per}
+    i50, i99 = n // 2, (99 * n) // 100
+    if not is_sorted:
+        v = np.partition(v, (i50, i99, n - 1))
+    return {"n": n, "p50": float(v[i50]) / per, "p99": float(v[i99]) / per,
+            "max": float(v[n - 1]) / per, "mean": float(v.mean()) / per}

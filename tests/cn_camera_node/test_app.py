@@ -335,14 +335,12 @@ def test_algorithm_cost_and_latency_parts_are_measured(stream) -> None:
 
 
 def test_ring_stats_cover_the_newest_samples_after_the_ring_wraps() -> None:
-    from epl.dll.ring import SampleRing, sorted_stats
+    from epl.dll.ring import SampleRing
     ring = SampleRing(8)
     for v in range(1000, 13000, 1000):  # 12 samples into 8 slots
         ring.append(v)
-    assert sorted_stats(np.sort(ring.newest())) == {"n": 8, "p50": 9.0, "p99": 12.0,
-                                                    "max": 12.0, "mean": 8.5}
+    assert ring.summary() == {"n": 8, "p50": 9.0, "p99": 12.0, "max": 12.0, "mean": 8.5}
     # the newest 3: 10, 11, 12 µs, wherever they sit in the ring, oldest first
     assert ring.newest(3).tolist() == [10_000, 11_000, 12_000]
-    assert sorted_stats(np.sort(ring.newest(3))) == {"n": 3, "p50": 11.0, "p99": 12.0,
-                                                     "max": 12.0, "mean": 11.0}
-    assert sorted_stats(SampleRing(8).newest())["n"] == 0
+    assert ring.summary(3) == {"n": 3, "p50": 11.0, "p99": 12.0, "max": 12.0, "mean": 11.0}
+    assert SampleRing(8).summary()["n"] == 0
