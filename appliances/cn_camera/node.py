@@ -442,10 +442,16 @@ def warm_up() -> None:
         params = TrackerParams(window=2, radius=1, min_neighbours=1, mode=mode)
         for batch in (ev, frozen, filt.process(frozen)):
             Tracker(params=params, width=8, height=8).positions(batch)
-    for batch in (ev, frozen):  # the hot-pixel mask's two kernels, learning then masking
+    # the hot-pixel mask's two kernels, learning then masking: the masking kernel runs only
+    # once a hot pixel was found, so one pixel fires alone in the learning batch (missed
+    # here, it was loaded in the loop when the cell's mask finished learning: 3-5 ms held)
+    hot = ev.copy()
+    hot["x"], hot["y"] = 6, 6
+    late = ev.copy()
+    late["t"] += 10_000
+    for kind in (np.copy, lambda a: np.frombuffer(a.tobytes(), dtype=EVENT_DTYPE)):
         mask = HotPixelMask(8, 8, learn_ms=1)
-        mask(batch)
-        late = batch.copy()
-        late["t"] += 10_000
-        mask(late)
-        mask(batch)
+        mask(kind(hot))
+        mask(kind(late))
+        mask(kind(late))
+        assert mask.masked, "warm_up: the mask found no hot pixel"

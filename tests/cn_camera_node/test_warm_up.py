@@ -1,5 +1,6 @@
 """warm_up leaves nothing to compile: after it, a real stream through the camera's application
-(hot-pixel mask, LDSI, the tracker in either mode) adds no numba specialisation. A kernel first
+(hot-pixel mask learning and masking, LDSI, the tracker in either mode) adds no numba
+specialisation. A kernel first
 compiled inside the loop holds the node's thread for seconds and gets the CN dropped (seen with
 the fresh tracker, which warm_up once missed; a plain user's first run compiled it live)."""
 from __future__ import annotations
@@ -31,13 +32,18 @@ PROBE = textwrap.dedent("""
 
     node.warm_up()
     warm = signatures()
-    msgs = samples(scene(duration_s=0.3, seed=5).events)
+    # hot pixels, and a learning time the stream outlasts: the mask then drops events, the
+    # path the cell's camera takes from 2 s on (its first call stalled the node for ~3-5 ms)
+    msgs = samples(scene(duration_s=0.3, seed=5, hot_pixels=3, hot_hz=400.0).events)
     for mode in (0, 1):
         app = node.CameraApp(pd.object_dictionary())
         app.tracker.set_params(mode=mode)
+        app.hot.learn_ms = 100
+        app.hot.restart()
         for m in msgs:
             app.process(m["events"])
         assert app.counters.positions, f"mode {mode}: the stream gave no position"
+        assert app.hot.dropped, f"mode {mode}: the mask found no hot pixel to drop"
     after = signatures()
     json.dump({k: v for k, v in after.items() if v != warm.get(k)}, sys.stdout)
 """)
