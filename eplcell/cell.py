@@ -182,6 +182,11 @@ class Cell:
         return self.folder.control_socket
 
     def start(self) -> None:
+        from epl.runtime.realtime import disable_transparent_hugepages
+
+        # inherited by every process the cell starts (the vision PC and the scorer too, which
+        # do not set it themselves): a khugepaged pass over any of them stalls a node's core
+        disable_transparent_hugepages()
         if self.transport == "raw":
             from epltools.netns import DEFAULT_PREFIX, Segment, cleanup_stale
 

@@ -66,9 +66,14 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
         except (RecordingError, ValueError) as exc:
             raise click.ClickException(f"--events-from: {exc}") from None
         click.echo(f"plant: events from {json.dumps(info)}", err=True)
+    from epl.runtime.realtime import apply_realtime, disable_transparent_hugepages
+
+    # the plant's event and frame buffers are the cell's large numpy arrays, the ones numpy
+    # asks huge pages for: khugepaged's collapsing them stalled the nodes' cores (with --rt
+    # too, but also without: apply_realtime does it again)
+    disable_transparent_hugepages()
     warm_up()
     if rt:  # before zenoh starts its threads: they inherit the policy
-        from epl.runtime.realtime import apply_realtime
 
         click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
     session = bus.plant_session(listen=listen, connect=connect)

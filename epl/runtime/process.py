@@ -16,7 +16,12 @@ from epl.device import CnDevice, MnDevice
 from epl.dll.cn import CnConfig, ControlledNode, Identity
 from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.od import ObjectDictionary
-from epl.runtime.realtime import CN_PRIORITY, apply_realtime, set_timer_slack
+from epl.runtime.realtime import (
+    CN_PRIORITY,
+    apply_realtime,
+    disable_transparent_hugepages,
+    set_timer_slack,
+)
 from epl.runtime.status import StatusWriter, cn_snapshot, mn_snapshot
 from epl.transport.base import ALL_GROUPS, Group, Transport, open_transport
 
@@ -98,6 +103,7 @@ def setup_process(log_level: str, rt: bool, cpu: int | None,
     logging.basicConfig(level=getattr(logging, log_level.upper()),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
     set_timer_slack(1)
+    disable_transparent_hugepages()  # also without --rt: khugepaged stalls a core either way
     # The cycle thread shares the GIL with side threads (status writer, zenoh callbacks, the
     # panel's Modbus server). CPython lets a running thread keep the GIL for the switch
     # interval (5 ms by default) before handing it over: a cycle thread woken by its PRes

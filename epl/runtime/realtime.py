@@ -1,5 +1,6 @@
-"""Real-time set-up of a node process: SCHED_FIFO, mlockall, CPU affinity, timer slack and
-/dev/cpu_dma_latency, as Linux real-time practice does them, each where permitted."""
+"""Real-time set-up of a node process: SCHED_FIFO, mlockall, CPU affinity, timer slack,
+/dev/cpu_dma_latency and no transparent huge pages, as Linux real-time practice does them,
+each where permitted."""
 from __future__ import annotations
 
 import ctypes
@@ -8,15 +9,34 @@ import os
 from dataclasses import dataclass, field
 
 _PR_SET_TIMERSLACK = 29
+_PR_SET_THP_DISABLE = 41
+
+
+def _prctl(option: int, arg: int) -> bool:
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0) == 0
+    except OSError:
+        return False
 
 
 def set_timer_slack(ns: int = 1) -> bool:
     """Lower this thread's timer slack so sleeps wake close to their deadline."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
-    except OSError:
-        return False
+    return _prctl(_PR_SET_TIMERSLACK, ns)
+
+
+def disable_transparent_hugepages() -> bool:
+    """No transparent huge pages for this process and the processes it starts
+    (PR_SET_THP_DISABLE: kept across fork and exec; no privilege needed).
+
+    numpy asks for huge pages on its large arrays (madvise, the kernel's default mode), and the
+    kernel's khugepaged thread then collapses the plant's buffers into 2 MiB pages, every 10 s,
+    copying for up to 3.6 ms at a time. On a kernel without full preemption (this machine's
+    PREEMPT_NONE) nothing runs on that core meanwhile, not even a SCHED_FIFO node: in
+    `perf sched` the camera's thread waited 3.3 ms to run, three times in 40 ms, and the MN
+    missed its PRes (docs/BENCHMARKS.md, "khugepaged"). Real-time tuning guides turn THP
+    off for the same reason."""
+    return _prctl(_PR_SET_THP_DISABLE, 1)
 
 
 @dataclass
@@ -58,7 +78,8 @@ def lock_memory() -> str | None:
 
 def apply_realtime(priority: int = CN_PRIORITY, cpu: int | None = None) -> RtReport:
     """What Linux real-time practice does, where permitted: SCHED_FIFO, mlockall, CPU
-    affinity, and /dev/cpu_dma_latency held at 0 (no deep C-states) while the process runs."""
+    affinity, /dev/cpu_dma_latency held at 0 (no deep C-states) while the process runs, and
+    no transparent huge pages (disable_transparent_hugepages)."""
     global _dma_latency_fd
     rep = RtReport()
     try:
@@ -86,4 +107,6 @@ def apply_realtime(priority: int = CN_PRIORITY, cpu: int | None = None) -> RtRep
         rep.refused.append(f"cpu_dma_latency ({exc.strerror})")
     if set_timer_slack(1):
         rep.applied.append("timer slack 1 ns")
+    if disable_transparent_hugepages():
+        rep.applied.append("no THP")
     return rep
