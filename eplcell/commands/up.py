@@ -38,22 +38,27 @@ def parse_appliances(text: str) -> tuple[str, ...]:
 
 #: the cell's cycle (docs/DESIGN.md, "Timing"): 1 ms, as the paper's cell runs
 SPEC_CYCLE_US = 1000
-#: the whole cell (plant and vision PC with the four nodes) gets 1 ms from this many cores on
+#: the whole cell (plant and vision PC with the four nodes) gets 1 ms from this many cores:
+#: with real-time priorities from two, without them from four
+WHOLE_CELL_1MS_CORES_RT = 2
 WHOLE_CELL_1MS_CORES = 4
 
 
-def default_cycle_us(names: tuple[str, ...], cores: int | None = None) -> int:
-    """1 ms, except for the whole cell on fewer than 4 cores, which gets 2 ms.
+def default_cycle_us(names: tuple[str, ...], cores: int | None = None, rt: bool = True) -> int:
+    """1 ms, except for the whole cell without real-time priorities on fewer than 4 cores (or
+    with them on one core), which gets 2 ms.
 
-    Measured on the 2-core machine (docs/BENCHMARKS.md, "Whole cell"): the six appliances at
-    1 ms want ~185 % of the 200 %; the plant, the world's clock, then falls up to 80-270 ms
-    behind, the camera's positions age past the tracker's max_age and a CN is dropped now
-    and then. At 2 ms the same cell tracks the ball at ~12 mm RMS with no drop. The POWERLINK
-    nodes alone (`--appliances powerlink`, the segment benchmark) run at 1 ms on two cores.
+    Measured on the 2-core machine (docs/BENCHMARKS.md, "khugepaged"): with real time the six
+    appliances hold 1 ms, 10 of 10 30-s runs without a CN drop and 0.03-0.17 % of the cycles
+    skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
+    share the cores with the plant and the vision PC at equal rights and 1 ms does not hold
+    (docs/BENCHMARKS.md, "Without root": 42-50 % skipped, tens of drops); 2 ms does. The
+    POWERLINK nodes alone (`--appliances powerlink`) run at 1 ms on two cores either way.
     """
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
-    return 2 * SPEC_CYCLE_US if whole and cores < WHOLE_CELL_1MS_CORES else SPEC_CYCLE_US
+    enough = WHOLE_CELL_1MS_CORES_RT if rt else WHOLE_CELL_1MS_CORES
+    return 2 * SPEC_CYCLE_US if whole and cores < enough else SPEC_CYCLE_US
 
 
 @contextlib.contextmanager
@@ -105,7 +110,8 @@ def _default_run_dir() -> str:
 @click.option("--duration", type=click.FloatRange(min=0.5), default=None,
               help="seconds to run (default: until Ctrl-C)")
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=None,
-              help="POWERLINK cycle (0x1006) [default: 1000; the whole cell on < 4 cores: 2000]")
+              help="POWERLINK cycle (0x1006) [default: 1000; the whole cell without real time "
+                   "on < 4 cores: 2000]")
 @click.option("--capture", type=click.Path(dir_okay=False), default=None,
               help="write every frame of the segment to this pcap")
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
@@ -167,16 +173,17 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         except (CdcError, OSError) as exc:
             raise click.BadParameter(str(exc), param_hint="--cdc") from None
         cycle_us = int.from_bytes(raw, "little") if raw else None
-    if cycle_us is None:
-        cycle_us = default_cycle_us(names)
-        if cycle_us != SPEC_CYCLE_US:
-            click.echo(f"eplcell: the whole cell on {os.cpu_count()} cores: {cycle_us} µs cycle "
-                       f"(--cycle-us {SPEC_CYCLE_US} for 1 ms; docs/BENCHMARKS.md, whole cell)",
-                       err=True)
     if rt is None:
         # real time where it can be had: as root on raw Ethernet (in a user namespace it is
         # refused; docs/BENCHMARKS.md, whole cell, has the figures with and without)
         rt = transport == "raw" and not sandbox.inside()
+    if cycle_us is None:
+        cycle_us = default_cycle_us(names, rt=rt)
+        if cycle_us != SPEC_CYCLE_US:
+            click.echo(f"eplcell: the whole cell on {os.cpu_count()} cores"
+                       f"{'' if rt else ' without real-time priorities'}: {cycle_us} µs cycle "
+                       f"(--cycle-us {SPEC_CYCLE_US} for 1 ms; docs/BENCHMARKS.md, whole cell)",
+                       err=True)
     from eplcell.commands.cdc import parse_cns
 
     parse_cns(foreign_cns)  # a bad item: one line, exit 2

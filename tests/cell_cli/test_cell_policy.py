@@ -22,13 +22,20 @@ from tests.helpers import ROOT
 
 
 @pytest.mark.parametrize("cores, expected", [(1, 2000), (2, 2000), (3, 2000), (4, 1000), (16, 1000)])
-def test_the_whole_cell_gets_2_ms_below_four_cores(cores: int, expected: int) -> None:
-    assert default_cycle_us(tuple(START_ORDER), cores) == expected
+def test_without_real_time_the_whole_cell_gets_2_ms_below_four_cores(cores: int,
+                                                                     expected: int) -> None:
+    assert default_cycle_us(tuple(START_ORDER), cores, rt=False) == expected
+
+
+@pytest.mark.parametrize("cores, expected", [(1, 2000), (2, 1000), (4, 1000)])
+def test_with_real_time_the_whole_cell_gets_1_ms_from_two_cores(cores: int,
+                                                                expected: int) -> None:
+    assert default_cycle_us(tuple(START_ORDER), cores, rt=True) == expected
 
 
 @pytest.mark.parametrize("spec", ["powerlink", "mn_panel,cn_io", "plant,cn_camera,mn_panel"])
 def test_without_the_whole_cell_it_is_1_ms_on_two_cores(spec: str) -> None:
-    assert default_cycle_us(parse_appliances(spec), 2) == 1000
+    assert default_cycle_us(parse_appliances(spec), 2, rt=False) == 1000
 
 
 def test_without_root_the_nice_values_keep_their_differences_from_zero_up() -> None:
