@@ -26,9 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-#: width (x) and depth (y) of the table, mm
-TABLE_X_MM = 400.0
-TABLE_Y_MM = 300.0
+from appliances.common.geometry import TABLE_X_MM, TABLE_Y_MM  # the table, declared once
 
 
 @dataclass(frozen=True, slots=True)

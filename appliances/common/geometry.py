@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: table top, inside the walls, mm (same numbers as fivebar.TABLE_X_MM / TABLE_Y_MM)
+#: table top, inside the walls, mm: width (x, along the motor axis) and depth (y)
 TABLE_X_MM = 400.0
 TABLE_Y_MM = 300.0
 #: a table-tennis ball: 40 mm diameter; its centre rolls in the plane z = BALL_RADIUS_MM

@@ -30,8 +30,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol
 
 from appliances.cn_drive.process_data import to_units
-from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
-from appliances.common.geometry import BALL_RADIUS_MM
+from appliances.common.geometry import BALL_RADIUS_MM, TABLE_X_MM, TABLE_Y_MM
 from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
 from appliances.mn_panel.drive_master import AxisMaster

@@ -69,12 +69,11 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
     from epl.runtime.realtime import apply_realtime, disable_transparent_hugepages
 
     # the plant's event and frame buffers are the cell's large numpy arrays, the ones numpy
-    # asks huge pages for: khugepaged's collapsing them stalled the nodes' cores (with --rt
-    # too, but also without: apply_realtime does it again)
+    # asks huge pages for, and khugepaged's collapsing them stalled the nodes' cores: off
+    # before any is made, with or without --rt
     disable_transparent_hugepages()
     warm_up()
     if rt:  # before zenoh starts its threads: they inherit the policy
-
         click.echo(f"plant: {apply_realtime(RT_PRIORITY)}", err=True)
     session = bus.plant_session(listen=listen, connect=connect)
     plant = Plant(seed=seed, config=PlantConfig(frames=frames, light_on=light), t0_ns=now_ns())

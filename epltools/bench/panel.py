@@ -21,7 +21,10 @@ import statistics
 import time
 from typing import Callable
 
+import numpy as np
+
 from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
+from epl.dll.ring import order_stats
 
 
 def _timed(fn: Callable[[int], None], n: int) -> list[int]:
@@ -35,9 +38,8 @@ def _timed(fn: Callable[[int], None], n: int) -> list[int]:
 
 
 def _summary(ns: list[int]) -> dict[str, float]:
-    v = sorted(ns)
-    return {"p50": v[len(v) // 2] / 1000, "p99": v[int(len(v) * 0.99)] / 1000,
-            "max": v[-1] / 1000, "mean": statistics.fmean(v) / 1000}
+    st = order_stats(np.asarray(ns, dtype=np.int64))
+    return {k: st[k] for k in ("p50", "p99", "max", "mean")}
 
 
 def benchmark(cycles: int = 20_000, repeats: int = 5) -> dict:

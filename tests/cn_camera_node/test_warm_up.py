@@ -1,8 +1,8 @@
 """warm_up leaves nothing to compile: after it, a real stream through the camera's application
 (hot-pixel mask learning and masking, LDSI, the tracker in either mode) adds no numba
-specialisation. A kernel first
-compiled inside the loop holds the node's thread for seconds and gets the CN dropped (seen with
-the fresh tracker, which warm_up once missed; a plain user's first run compiled it live)."""
+specialisation. A kernel first compiled inside the loop holds the node's thread for seconds and
+gets the CN dropped (seen with the fresh tracker, which warm_up once missed; a plain user's
+first run compiled it live), and one first loaded from the cache there still holds it for ms."""
 from __future__ import annotations
 
 import json

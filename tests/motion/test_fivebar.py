@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from appliances.common import fivebar
-from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM, FiveBarGeometry
+from appliances.common.fivebar import FiveBarGeometry
+from appliances.common.geometry import TABLE_X_MM, TABLE_Y_MM
 from appliances.mn_panel import kinematics
 
 G = FiveBarGeometry()

@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appliances.cn_io.process_data import RelayState
-from appliances.common.fivebar import TABLE_X_MM, TABLE_Y_MM
-from appliances.common.geometry import VALVES
+from appliances.common.geometry import TABLE_X_MM, TABLE_Y_MM, VALVES
 from appliances.mn_panel.objects import PanelError, Source
+from epl.dll.ring import order_stats
 
 if TYPE_CHECKING:
     from appliances.mn_panel.app import PanelApp
@@ -28,11 +28,11 @@ SLOW_S = 0.5
 
 
 def _pct_us(buf: np.ndarray) -> dict[str, float]:
-    if buf.size == 0:
-        return {"n": 0, "p50": 0.0, "p99": 0.0, "max": 0.0}
-    p50, p99 = np.percentile(buf, (50, 99))
-    return {"n": int(buf.size), "p50": round(float(p50) / 1000, 1),
-            "p99": round(float(p99) / 1000, 1), "max": round(float(buf.max()) / 1000, 1)}
+    """ns samples -> n, p50, p99, max in µs to 0.1: the ranks the status files use
+    (epl.dll.ring.order_stats), so the HMI and `eplcell latency` show the same figures."""
+    st = order_stats(buf)
+    return {"n": st["n"], "p50": round(st["p50"], 1), "p99": round(st["p99"], 1),
+            "max": round(st["max"], 1)}
 
 
 def _enum_name(enum: Any, value: int) -> str:
