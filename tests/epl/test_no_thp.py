@@ -18,8 +18,13 @@ def thp_enabled(status: str) -> int:
     return int(line.split()[1])
 
 
+#: each probe starts with THP allowed again (PR_SET_THP_DISABLE, 0): the flag is inherited, and
+#: the test process may have it off already (a test before it started a Cell in-process)
+ALLOW = "import ctypes; ctypes.CDLL(None).prctl(41, 0, 0, 0, 0); "
+
+
 def run(code: str) -> str:
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", ALLOW + code], capture_output=True, text=True,
                          timeout=60, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     return out.stdout
@@ -27,8 +32,6 @@ def run(code: str) -> str:
 
 def test_a_plain_process_may_have_them() -> None:
     # the baseline the next tests change: otherwise they would pass on any kernel
-    if not thp_enabled(open("/proc/self/status").read()):
-        pytest.skip("the tests run in a process that already has them off")
     assert thp_enabled(run("print(open('/proc/self/status').read())")) == 1
 
 
