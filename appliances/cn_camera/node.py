@@ -449,9 +449,14 @@ def warm_up() -> None:
     hot["x"], hot["y"] = 6, 6
     late = ev.copy()
     late["t"] += 10_000
+    # and each on a batch of one event too: a one-element field view is C-contiguous, which
+    # numba compiles apart from the strided one (a quiet tick sends one event; compiled in the
+    # loop on a first run, with a cold cache, it got the camera dropped twice in its first 3 s)
     for kind in (np.copy, lambda a: np.frombuffer(a.tobytes(), dtype=EVENT_DTYPE)):
         mask = HotPixelMask(8, 8, learn_ms=1)
+        mask(kind(hot[:1]))
         mask(kind(hot))
         mask(kind(late))
         mask(kind(late))
+        mask(kind(late[:1]))
         assert mask.masked, "warm_up: the mask found no hot pixel"

@@ -42,6 +42,10 @@ PROBE = textwrap.dedent("""
         app.hot.restart()
         for m in msgs:
             app.process(m["events"])
+            # a batch of one event: its fields are C-contiguous, a specialisation of its own
+            # (the cell's quiet ticks send such batches; compiled in the loop, it got the
+            # camera dropped on a first run)
+            app.process(m["events"][:1])
         assert app.counters.positions, f"mode {mode}: the stream gave no position"
         assert app.hot.dropped, f"mode {mode}: the mask found no hot pixel to drop"
     after = signatures()
