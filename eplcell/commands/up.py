@@ -49,8 +49,8 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None, rt: bool 
     with them on one core), which gets 2 ms.
 
     Measured on the 2-core machine (docs/BENCHMARKS.md, "khugepaged"): with real time the six
-    appliances hold 1 ms, 10 of 10 30-s runs without a CN drop and 0.03-0.17 % of the cycles
-    skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
+    appliances hold 1 ms, 19 of 20 30-s runs without a CN drop (the one at the boot) and
+    0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
     share the cores with the plant and the vision PC at equal rights and 1 ms does not hold
     (docs/BENCHMARKS.md, "Without root": 42-50 % skipped, tens of drops); 2 ms does. The
     POWERLINK nodes alone (`--appliances powerlink`) run at 1 ms on two cores either way.
