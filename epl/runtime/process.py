@@ -18,10 +18,8 @@ from epl.dll.mn import CnSpec, ManagingNode, MnConfig
 from epl.od import ObjectDictionary
 from epl.runtime.realtime import (
     CN_PRIORITY,
-    CYCLE_SLICE_NS,
     apply_realtime,
     disable_transparent_hugepages,
-    request_short_slice,
     set_timer_slack,
 )
 from epl.runtime.status import StatusWriter, cn_snapshot, mn_snapshot
@@ -124,18 +122,6 @@ def enter_realtime(cpu: int | None, priority: int = CN_PRIORITY) -> None:
     log.info("%s", apply_realtime(priority, cpu=cpu))
 
 
-def enter_cycle(fn: Callable[[], None], short_slice: bool = False) -> None:
-    """Run the node's cycle loop ``fn`` on this thread, after every side thread (zenoh, status
-    writer, control socket) has started. With ``short_slice`` (the MN) and without real time
-    the thread first asks for a short fair-scheduler slice, which those threads must not
-    inherit (epl.runtime.realtime). Only the MN asks: its SoC paces every node, and with the
-    CNs asking too they took the core from it (docs/BENCHMARKS.md, "Without root: a short
-    slice for the MN's cycle thread")."""
-    if short_slice and request_short_slice():
-        log.info("cycle thread: fair-scheduler slice %d µs", CYCLE_SLICE_NS // 1000)
-    profiled(fn)
-
-
 def profiled(fn: Callable[[], None]) -> None:
     """Run the node's loop; under cProfile when ``EPLCELL_PROFILE`` names a file prefix (the
     stats go to ``<prefix>.<pid>``: ``python -m pstats`` reads them). docs/BENCHMARKS.md,
@@ -167,7 +153,7 @@ def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
         server = ControlServer(control, device)
         server.start()
     try:
-        enter_cycle(lambda: mn.run(stop), short_slice=True)
+        profiled(lambda: mn.run(stop))
     finally:
         if server:
             server.stop()
@@ -190,7 +176,7 @@ def run_cn(device: CnDevice, *, duration: float | None, status_file: str | None)
             poll(0.05)
             step()
     try:
-        enter_cycle(loop)
+        profiled(loop)
     finally:
         status.stop()
         cn.t.close()

@@ -6,7 +6,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
-import struct
 from dataclasses import dataclass, field
 
 _PR_SET_TIMERSLACK = 29
@@ -38,41 +37,6 @@ def disable_transparent_hugepages() -> bool:
     missed its PRes (docs/BENCHMARKS.md, "khugepaged"). Real-time tuning guides turn THP
     off for the same reason."""
     return _prctl(_PR_SET_THP_DISABLE, 1)
-
-
-#: the slice a node's cycle thread asks the fair scheduler for: EEVDF's shortest (Linux 6.12 and
-#: later read sched_attr.sched_runtime as a fair task's slice and clamp it to 0.1-100 ms; the
-#: default here is 1.4 ms, /proc/PID/task/TID/sched, se.slice)
-CYCLE_SLICE_NS = 100_000
-_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
-_SCHED_ATTR = struct.Struct("=IIQiIQQQ")  # struct sched_attr up to sched_period: SCHED_ATTR_SIZE_VER0
-
-
-def request_short_slice(ns: int = CYCLE_SLICE_NS) -> bool:
-    """Give the calling thread a short fair-scheduler slice, if it is a fair (SCHED_OTHER)
-    thread; no privilege needed. True if the kernel took it.
-
-    Without real time (a plain user, ``--no-rt``) a node's cycle thread is an ordinary task.
-    EEVDF lets a running task finish its protected slice before a woken one of the same
-    weight runs, so a node woken by its timer or its frame waited up to a slice (1.4 ms here)
-    behind the plant or the vision PC, and the MN skipped 4-8 % of a 1 ms cycle. A shorter
-    slice than the running task's lets it preempt (PREEMPT_SHORT). Only the cycle thread asks:
-    a thread inherits the slice of the thread that starts it, and zenoh's threads with it
-    made the nodes slower (docs/BENCHMARKS.md, "Without root: a short slice for the cycle
-    thread"). A SCHED_FIFO thread is left as it is.
-    """
-    nr = _SYS_SCHED_SETATTR.get(os.uname().machine)
-    if nr is None or os.sched_getscheduler(0) != os.SCHED_OTHER:
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    except OSError:
-        return False
-    # size, policy, flags, nice (this thread's: getpriority reads the calling thread's on
-    # Linux), priority, runtime (the slice), deadline, period
-    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(
-        _SCHED_ATTR.size, os.SCHED_OTHER, 0, os.getpriority(os.PRIO_PROCESS, 0), 0, ns, 0, 0))
-    return libc.syscall(ctypes.c_long(nr), ctypes.c_long(0), attr, ctypes.c_uint(0)) == 0
 
 
 @dataclass

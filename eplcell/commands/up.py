@@ -50,11 +50,11 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None, rt: bool 
 
     Measured on the 2-core machine (docs/BENCHMARKS.md, "khugepaged"): with real time the six
     appliances hold 1 ms, 19 of 20 30-s runs without a CN drop (the one at the boot) and
-    0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain user,
-    or --no-rt) the nodes share the cores with the plant and the vision PC, and 1 ms skips
-    0.8-2.7 % of the cycles even with the MN's short slice (docs/BENCHMARKS.md, "Without root: a
-    short slice for the MN's cycle thread"); 2 ms skips 0.4-0.6 %. The cell without the vision
-    PC, and the POWERLINK nodes alone (`--appliances powerlink`), run at 1 ms either way.
+    0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
+    share the cores with the plant and the vision PC at equal rights and 1 ms does not hold
+    (docs/BENCHMARKS.md, "Without root at 1 ms": 3.5-22 % skipped, a few drops a run); 2 ms
+    does. The vision PC's load is what the nodes cannot get ahead of: without it, and for the
+    POWERLINK nodes alone (`--appliances powerlink`), 1 ms holds on two cores either way.
     """
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
