@@ -93,16 +93,26 @@ class BlobPipeline:
         if p.erode_iterations:
             roi = cv2.erode(roi, _KERNEL, iterations=p.erode_iterations)
         band = cv2.inRange(roi, p.thresh_low, p.thresh_high)
-        n, _labels, stats, cents = cv2.connectedComponentsWithStats(band, connectivity=8, ltype=cv2.CV_32S)
-        areas = stats[1:n, cv2.CC_STAT_AREA]
+        # The components are labelled inside the bounding box of the band's pixels only: the
+        # same components, labels and stats, without a label image of the whole ROI. On the
+        # 589 x 440 default ROI with one ball that took 2.1 of the frame's 2.3 ms (a fresh
+        # 1 MiB label image each frame, page faults in the kernel), the box 0.13 ms
+        # (docs/bench_vision.md, "Labelling the band's box").
+        bx, by, bw, bh = cv2.boundingRect(band)
+        if bw == 0:
+            n = 0
+        else:
+            n, _labels, stats, cents = cv2.connectedComponentsWithStats(
+                band[by:by + bh, bx:bx + bw], connectivity=8, ltype=cv2.CV_32S)
+        areas = stats[1:n, cv2.CC_STAT_AREA] if n > 1 else np.zeros(0, np.int32)
         keep = np.flatnonzero((areas >= p.area_min) & (areas <= p.area_max))
         self.frames += 1
         if keep.size == 0:
             return BlobResult(BlobStatus.NO_BLOB, math.nan, math.nan, math.nan, math.nan, 0, 0,
                               time.perf_counter_ns() - t0)
         k = keep[np.argmax(areas[keep])]
-        u = float(cents[1 + k, 0]) + p.roi_x
-        v = float(cents[1 + k, 1]) + p.roi_y
+        u = float(cents[1 + k, 0]) + bx + p.roi_x
+        v = float(cents[1 + k, 1]) + by + p.roi_y
         x, y = self.camera.pixel_to_table(u, v, BALL_RADIUS_MM)
         status = BlobStatus.OK if keep.size == 1 else BlobStatus.SEVERAL_BLOBS
         return BlobResult(status, float(x), float(y), u, v, int(areas[k]), int(keep.size),
