@@ -7,7 +7,10 @@ Sources, each measured where it happens:
   the panel from the camera's PRes or the vision PC's Modbus result) against the kernel
   timestamp of that PReq in the segment capture, i.e. sensor data → the frame that carries the
   resulting target to the drive. Without a capture, the panel's own figure
-  (``mn_panel.app.json``: stamp → PReq handed to the socket);
+  (``mn_panel.latency.npz``, else the summary in ``mn_panel.app.json``: stamp → PReq handed to
+  the socket). Over the same window as the tracking error (from ``settle_s`` after the first
+  truth record); the boot's transients (the light coming on floods the event camera) are
+  reported apart, as ``before_window``;
 * data rates: the plant's byte counts of the sensor streams (via the scorer), the camera's
   LDSI output count, and what each path puts on its network (the camera's PRes on POWERLINK, the vision PC's
   Modbus/TCP exchanges);
@@ -29,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from appliances.common.events import EVENT_DTYPE
+from appliances.mn_panel.latency import HIST_EDGES_US
 
 #: an Ethernet frame carrying a POWERLINK PRes of the camera (padded to the minimum) + FCS
 POWERLINK_FRAME_OVERHEAD = 14 + 4
@@ -82,8 +86,10 @@ def error_by_motion(truth: np.ndarray, settle_s: float) -> dict[str, dict]:
     return {"moving": _stats(err[speed > MOVING_MM_S]), "still": _stats(err[speed < STILL_MM_S])}
 
 
-def capture_latency_ms(pcap: Path, drive_node: int = 2) -> np.ndarray:
-    """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp."""
+def capture_latency_ms(pcap: Path, drive_node: int = 2, since_ns: int | None = None,
+                       until_ns: int | None = None) -> np.ndarray:
+    """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp
+    (of the PReqs sent from ``since_ns`` and before ``until_ns``, CLOCK_REALTIME, if given)."""
     from appliances.cn_drive.process_data import LAYOUT
     from epltools.pcap import read_pcap
 
@@ -104,8 +110,32 @@ def capture_latency_ms(pcap: Path, drive_node: int = 2) -> np.ndarray:
             stamp = int.from_bytes(d[24 + off:24 + off + 8], "little")
             if stamp and stamp != last:
                 last = stamp
-                lat.append((rec.t_ns - stamp) / 1e6)
+                if (since_ns is None or rec.t_ns >= since_ns) and \
+                        (until_ns is None or rec.t_ns < until_ns):
+                    lat.append((rec.t_ns - stamp) / 1e6)
     return np.array(lat)
+
+
+def _samples(path: Path) -> dict[str, np.ndarray] | None:
+    """An appliance's saved per-sample figures (``NAME.latency.npz``), or None."""
+    try:
+        with np.load(path) as d:
+            return {k: d[k] for k in d.files}
+    except (OSError, ValueError):
+        return None
+
+
+def _window(samples: dict[str, np.ndarray], start_ns: int | None) -> tuple[dict, dict]:
+    """The samples from ``start_ns`` on (all, if None), and those before it."""
+    t = samples["t_ns"]
+    keep = np.ones(len(t), bool) if start_ns is None else t >= start_ns
+    return ({k: v[keep] for k, v in samples.items()},
+            {k: v[~keep] for k, v in samples.items()})
+
+
+def _before(v_ms: np.ndarray) -> dict:
+    """The boot's samples, left out of the window: how many, and the largest (ms)."""
+    return {"n": int(v_ms.size), "max": float(v_ms.max()) if v_ms.size else None}
 
 
 #: the event path's latency parts, in the order they accrue (camera's, then the panel's)
@@ -134,8 +164,21 @@ def algorithm_cost(cam: dict, vision: dict, cpu_percent: dict[str, float]) -> di
     return out
 
 
-def latency_breakdown(cam: dict, panel_lat: dict) -> dict:
-    """The event path's latency parts (ms, p50 / p99 / max over the delivered positions)."""
+def latency_breakdown(cam: dict, panel_lat: dict, cam_samples: dict | None = None,
+                      panel_samples: dict | None = None) -> dict:
+    """The event path's latency parts (ms, p50 / p99 / max over the delivered positions): from
+    the saved samples of the window where there are some, else from the app statuses."""
+    if cam_samples is not None and panel_samples is not None:
+        out = {}
+        arrival = panel_samples["arrival_ns"]
+        parts = {k: cam_samples[k] for k in LATENCY_PARTS if k in cam_samples}
+        parts["panel_step"] = arrival[arrival >= 0]
+        for k in LATENCY_PARTS:
+            v = parts.get(k)
+            if v is not None and v.size:
+                st = _stats(v / 1e6)
+                out[k] = {"n": st["n"], **{q: st[q] for q in ("p50", "p99", "max")}}
+        return out
     parts = dict(cam.get("latency_parts_us") or {})
     parts["panel_step"] = panel_lat.get("arrival_to_preq_us") or {}
     out = {}
@@ -155,10 +198,21 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
     except (OSError, KeyError, ValueError):
         truth = np.zeros(0)
     t, err = tracking_error(truth, settle_s)
-    lat = capture_latency_ms(capture) if capture and capture.exists() else np.zeros(0)
+    # the latency's window is the tracking error's: from settle_s after the first truth record
+    start = int(truth["t_ns"][0]) + int(settle_s * 1e9) if truth.size else None
+    lat = capture_latency_ms(capture, since_ns=start) if capture and capture.exists() \
+        else np.zeros(0)
     panel = _json(run_dir / "mn_panel.app.json")
     panel_latency = panel.get("loop", {}).get("latency", {})
     panel_lat = panel_latency.get("sensor_to_preq_us", {})
+    panel_samples = _samples(run_dir / "mn_panel.latency.npz")
+    cam_samples = _samples(run_dir / "cn_camera.latency.npz")
+    panel_before = np.zeros(0)
+    if panel_samples is not None:
+        panel_samples, before = _window(panel_samples, start)
+        panel_before = before["sensor_ns"] / 1e6
+    if cam_samples is not None:
+        cam_samples, _ = _window(cam_samples, start)
     # without a capture the picture draws the panel's own distribution of the same samples
     hist = panel_latency.get("sensor_to_preq_hist") or {}
     lat_hist = (np.asarray(hist.get("edges_us", []), float) / 1000,
@@ -166,6 +220,14 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
     if lat.size:
         latency = {"from": "capture: sensor stamp → PReq to the drive (kernel time)",
                    **_stats(lat)}
+        if start is not None:
+            latency["before_window"] = _before(capture_latency_ms(capture, until_ns=start))
+    elif panel_samples is not None and panel_samples["sensor_ns"].size:
+        v = panel_samples["sensor_ns"] / 1e6
+        latency = {"from": "panel: sensor stamp → PReq handed to the socket", **_stats(v),
+                   "before_window": _before(panel_before)}
+        edges = np.asarray(HIST_EDGES_US, float) / 1000
+        lat_hist = (edges, np.histogram(np.clip(v, edges[0], edges[-1]), edges)[0].astype(float))
     else:
         latency = {"from": "panel: sensor stamp → PReq handed to the socket",
                    "n": panel_lat.get("n", 0),
@@ -201,8 +263,8 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
         "cpu_percent": cpu_percent,
         "nodes": nodes,
         "algorithm_cost": algorithm_cost(cam, vision, cpu_percent),
-        "latency_breakdown_ms": latency_breakdown(cam, panel_latency) if source == "event"
-        else {},
+        "latency_breakdown_ms": latency_breakdown(cam, panel_latency, cam_samples,
+                                                  panel_samples) if source == "event" else {},
         "panel": {k: panel.get("loop", {}).get(k) for k in (
             "samples_used", "stale_cycles", "no_data_cycles", "out_of_workspace")},
         "raw_events_per_s": score.get("raw_events", 0) / float(score.get("sensor_output_s")
@@ -304,7 +366,10 @@ def table(report: dict) -> str:
             *(f((report.get("tracking_error_by_motion_mm") or {}).get(m, {}).get(q))
               for m in ("moving", "still") for q in ("p50", "p95"))),
         f"latency (ms)          p50 {f(la.get('p50'))}  p99 {f(la.get('p99'))}  "
-        f"max {f(la.get('max'))}  [{la.get('from', '')}]",
+        f"max {f(la.get('max'))}  [{la.get('from', '')}]"
+        + (f"; before the window: {la['before_window']['n']} samples, max "
+           f"{f(la['before_window']['max'])}" if (la.get("before_window") or {}).get("n")
+           else ""),
         "data rates (kB/s)     " + "  ".join(f"{k} {v / 1000:.1f}" for k, v in r.items()),
         "CPU (% of a core)     " + "  ".join(f"{k} {v:.0f}"
                                             for k, v in report["cpu_percent"].items()),

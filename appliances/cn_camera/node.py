@@ -112,6 +112,8 @@ class AppCounters:
     #: where a delivered position's latency goes, per position (rings of LAT_RING, ns)
     lat: dict[str, SampleRing] = field(default_factory=lambda: {
         k: SampleRing(LAT_RING) for k in LATENCY_PARTS}, repr=False)
+    #: when each of those positions' PRes left (CLOCK_REALTIME ns): the self-score's window
+    lat_t: SampleRing = field(default_factory=lambda: SampleRing(LAT_RING), repr=False)
 
 
 class CameraApp:
@@ -275,7 +277,9 @@ class CameraApp:
         lat["plant_batching"].append(sent - stamp)
         lat["bus"].append(received - sent)
         lat["camera"].append(done - received)
-        lat["wait_for_preq"].append(self.clock_ns() - done)
+        now = self.clock_ns()
+        lat["wait_for_preq"].append(now - done)
+        c.lat_t.append(now)
 
     def reset(self) -> None:
         """As after power-up: potentials, tracker window and position (counters keep going)."""
@@ -319,6 +323,12 @@ class CameraApp:
         c = self.counters
         window = LAT_RING if final else COST_RING
         return {k: c.lat[k].summary(window) for k in LATENCY_PARTS}
+
+    def save_samples(self, path: str) -> None:
+        """The delivered positions' latency parts (ns) and when each PRes left (``t_ns``),
+        oldest first, as an .npz: the self-score summarises them over its own window."""
+        c = self.counters
+        np.savez(path, t_ns=c.lat_t.newest(), **{k: c.lat[k].newest() for k in LATENCY_PARTS})
 
     def algorithm(self) -> dict:
         """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and
@@ -414,6 +424,9 @@ class CameraNode:
 
     def snapshot(self, final: bool = False) -> dict:
         return self.app.snapshot(final)
+
+    def save_samples(self, path: str) -> None:
+        self.app.save_samples(path)
 
     def close(self) -> None:
         for fn in self._closing:

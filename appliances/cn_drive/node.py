@@ -267,6 +267,9 @@ class DriveNode:
             s.stopped_ns, self._resting = t, True
 
     # -- status -----------------------------------------------------------------------------
+    def save_samples(self, path: str) -> None:
+        """No per-sample figures to save (CnApplication)."""
+
     def snapshot(self, final: bool = False) -> dict:  # the last write: the same figures
         d = self.drive
         axes = []

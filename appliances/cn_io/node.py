@@ -375,6 +375,9 @@ class IoNode:
         self.program.idle()
         return False  # the TPDO is packed after each PReq anyway
 
+    def save_samples(self, path: str) -> None:
+        """No per-sample figures to save (CnApplication)."""
+
     def snapshot(self, final: bool = False) -> dict:  # the last write: the same figures
         r = self.chain.relay
         return {"program": asdict(self.program.stats), "safety": asdict(self.chain.stats),

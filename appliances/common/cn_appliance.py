@@ -33,7 +33,7 @@ from epl.dll.cn import CnConfig
 from epl.od import ObjectDictionary
 from epl.pdo_layout import CnPdoLayout
 from epl.runtime.process import identity_from_od, run_cn
-from epl.runtime.status import StatusWriter, app_status_path
+from epl.runtime.status import StatusWriter, app_status_path, samples_path
 
 log = logging.getLogger("appliances")
 
@@ -46,13 +46,18 @@ class CnApplication(Protocol):
     loop starts. ``snapshot(final)``: its figures as a JSON-able dict, called from the status
     thread (never from the cycle) for ``<name>.app.json``; ``final=True`` for the run's last
     write, which may cover what is too costly to compute live (the camera's latency parts over
-    the whole run). ``close()``: stop its threads and
-    undeclare its zenoh publishers and subscribers (the session itself is the appliance's).
+    the whole run). ``save_samples(path)``: at the end of a run, the per-sample figures the
+    self-score summarises over its own window (the camera's latency parts, each with its time),
+    as an .npz at ``path`` (``<name>.latency.npz``); nothing, for an application without any.
+    ``close()``: stop its threads and undeclare its zenoh publishers and subscribers (the
+    session itself is the appliance's).
     """
 
     def app_hooks(self) -> CnAppHooks: ...
 
     def snapshot(self, final: bool = False) -> dict: ...
+
+    def save_samples(self, path: str) -> None: ...
 
     def close(self) -> None: ...
 
@@ -142,8 +147,14 @@ def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOpt
             raise
         try:
             device.attach(app.app_hooks())
+            samples = samples_path(options.status_file)
+
+            def final() -> dict:
+                if samples:
+                    app.save_samples(samples)
+                return app.snapshot(final=True)
             status = StatusWriter(app_status_path(options.status_file), app.snapshot,
-                                  final=lambda: app.snapshot(final=True))
+                                  final=final)
             status.start()
             log.info("%s: node %d, zenoh %s", appliance.name, options.node_id,
                      ", ".join(zenoh.zenoh_connect))

@@ -10,8 +10,10 @@ estimate from the cycle grid. Two figures per used sample:
 * ``arrival_to_preq``: when the sample reached the panel (the camera's PRes received, or the
   Modbus write accepted) -> PReq sent: the panel's own share.
 
-Values go into preallocated rings (epl.dll.ring.SampleRing: no allocation in the cycle);
-statistics are computed by the side thread that writes the app status.
+Values go into preallocated rings (epl.dll.ring.SampleRing: no allocation in the cycle), each
+with the time its PReq left; statistics are computed by the side thread that writes the app
+status, and a run's samples are saved at its end (:meth:`LatencyRecorder.save`), so that the
+self-score covers the window it scores the tracking error in (eplcell.report).
 """
 from __future__ import annotations
 
@@ -33,11 +35,13 @@ _HIST_EDGES_NS = np.array([e * 1000 for e in HIST_EDGES_US])
 
 
 class LatencyRecorder:
-    __slots__ = ("sensor", "arrival", "_pending", "_stamp", "_arrival", "_marked", "clock")
+    __slots__ = ("sensor", "arrival", "at", "_pending", "_stamp", "_arrival", "_marked",
+                 "clock")
 
     def __init__(self, clock=now_ns) -> None:
         self.sensor = SampleRing(RING)  # sensor stamp -> PReq, ns
         self.arrival = SampleRing(RING)  # arrival -> PReq, ns (-1: the sample had none)
+        self.at = SampleRing(RING)  # when the PReq left, CLOCK_REALTIME ns
         self._pending = False
         self._stamp = 0
         self._arrival = 0
@@ -70,11 +74,18 @@ class LatencyRecorder:
         self._pending = False
         self.sensor.append(t - self._stamp)
         self.arrival.append(t - self._arrival if self._arrival else -1)
+        self.at.append(t)
 
     def arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
         """(samples so far, sensor_to_preq, arrival_to_preq) ns of the retained samples, oldest
         first (copies; an arrival of -1: the sample had none)."""
         return self.n, self.sensor.newest(), self.arrival.newest()
+
+    def save(self, path: str) -> None:
+        """The retained samples, oldest first, as ``t_ns`` (PReq left, CLOCK_REALTIME),
+        ``sensor_ns`` and ``arrival_ns`` in an .npz (side thread, at the end of a run)."""
+        np.savez(path, t_ns=self.at.newest(), sensor_ns=self.sensor.newest(),
+                 arrival_ns=self.arrival.newest())
 
     def stats(self, final: bool = False) -> dict[str, Any]:
         """Summaries for the app status (side thread): the newest LIVE_WINDOW samples, or the

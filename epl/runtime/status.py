@@ -71,6 +71,13 @@ def app_status_path(status_file: str | None) -> str | None:
     return os.path.splitext(status_file)[0] + ".app.json"
 
 
+def samples_path(status_file: str | None) -> str | None:
+    """Where a node's application saves a run's per-sample figures at its end:
+    ``<name>.latency.npz`` beside ``<name>.app.json``; None without a status file."""
+    app = app_status_path(status_file)
+    return None if app is None else app[:-len(".app.json")] + ".latency.npz"
+
+
 def mn_snapshot(mn: ManagingNode) -> dict:
     return {
         "node": mn.node_id, "role": "mn", "state": mn.state.name,

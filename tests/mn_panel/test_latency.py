@@ -54,3 +54,17 @@ def test_an_empty_recorder_summarises_to_zeros() -> None:
     st = LatencyRecorder().stats()
     assert st["samples"] == 0 and st["sensor_to_preq_us"]["n"] == 0
     assert sum(st["sensor_to_preq_hist"]["counts"]) == 0
+
+
+def test_a_runs_samples_are_saved_with_the_time_each_preq_left(tmp_path) -> None:
+    clock = iter(range(10_000, 10_000_000, 1000))
+    rec = LatencyRecorder(clock=lambda: next(clock))
+    for k in range(5):
+        rec.pending(stamp_ns=100 * k, arrival_ns=0 if k == 2 else 50 * k)
+        rec.sent(20_000 + 1000 * k)
+    path = tmp_path / "mn_panel.latency.npz"
+    rec.save(str(path))
+    d = np.load(path)
+    assert d["t_ns"].tolist() == [20_000 + 1000 * k for k in range(5)]
+    assert d["sensor_ns"].tolist() == [20_000 + 1000 * k - 100 * k for k in range(5)]
+    assert d["arrival_ns"][2] == -1 and d["arrival_ns"][1] == 21_000 - 50
