@@ -9,7 +9,8 @@ tests read it; none of them needs the others' code, only this. The files, per ap
   ``nice`` (for its session's autogroup, which ``nice -n`` in argv does not reach);
 - ``NAME.down``: present while it is down on purpose (`eplcell fault kill`), not a failure;
 - ``NAME.log``, ``NAME.status.json`` (the node runtime's status), ``NAME.app.json`` (its
-  application's figures);
+  application's figures), ``NAME.latency.npz`` (the panel's and the camera's latency samples
+  with their times, saved at the end of a run: the self-score's window);
 - ``topology.json``: where every appliance runs (:class:`eplcell.cell.Topology`);
 - ``mn_panel.sock`` (the MN's control socket), ``hmi.token``, ``hmi.sock`` (the HMI's UNIX
   socket), ``faults.log``, ``report.json``.
