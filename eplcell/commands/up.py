@@ -53,8 +53,9 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None, rt: bool 
     0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
     share the cores with the plant and the vision PC at equal rights and 1 ms does not hold
     (docs/BENCHMARKS.md, "Without root at 1 ms": 3.5-22 % skipped, a few drops a run); 2 ms
-    does. The vision PC's load is what the nodes cannot get ahead of: without it, and for the
-    POWERLINK nodes alone (`--appliances powerlink`), 1 ms holds on two cores either way.
+    does. It is the vision PC the nodes cannot get ahead of (not its CPU: halving that changed
+    nothing): without it, and for the POWERLINK nodes alone (`--appliances powerlink`), 1 ms
+    holds on two cores either way.
     """
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
