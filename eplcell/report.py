@@ -86,10 +86,9 @@ def error_by_motion(truth: np.ndarray, settle_s: float) -> dict[str, dict]:
     return {"moving": _stats(err[speed > MOVING_MM_S]), "still": _stats(err[speed < STILL_MM_S])}
 
 
-def capture_latency_ms(pcap: Path, drive_node: int = 2, since_ns: int | None = None,
-                       until_ns: int | None = None) -> np.ndarray:
-    """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp
-    (of the PReqs sent from ``since_ns`` and before ``until_ns``, CLOCK_REALTIME, if given)."""
+def capture_latency(pcap: Path, drive_node: int = 2) -> dict[str, np.ndarray]:
+    """Sensor stamp → PReq to the drive, from the segment capture, one value per new stamp:
+    ``latency_ms``, and ``t_ns`` when that PReq went (capture time, CLOCK_REALTIME)."""
     from appliances.cn_drive.process_data import LAYOUT
     from epltools.pcap import read_pcap
 
@@ -99,8 +98,8 @@ def capture_latency_ms(pcap: Path, drive_node: int = 2, since_ns: int | None = N
             break
         off += v.data_type.bits // 8
     else:
-        return np.zeros(0)
-    lat, last = [], 0
+        return {"t_ns": np.zeros(0, np.int64), "latency_ms": np.zeros(0)}
+    ts, lat, last = [], [], 0
     with open(pcap, "rb") as f:
         for rec in read_pcap(f):
             d = rec.data
@@ -110,10 +109,9 @@ def capture_latency_ms(pcap: Path, drive_node: int = 2, since_ns: int | None = N
             stamp = int.from_bytes(d[24 + off:24 + off + 8], "little")
             if stamp and stamp != last:
                 last = stamp
-                if (since_ns is None or rec.t_ns >= since_ns) and \
-                        (until_ns is None or rec.t_ns < until_ns):
-                    lat.append((rec.t_ns - stamp) / 1e6)
-    return np.array(lat)
+                ts.append(rec.t_ns)
+                lat.append((rec.t_ns - stamp) / 1e6)
+    return {"t_ns": np.array(ts, np.int64), "latency_ms": np.array(lat)}
 
 
 def _samples(path: Path) -> dict[str, np.ndarray] | None:
@@ -200,8 +198,10 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
     t, err = tracking_error(truth, settle_s)
     # the latency's window is the tracking error's: from settle_s after the first truth record
     start = int(truth["t_ns"][0]) + int(settle_s * 1e9) if truth.size else None
-    lat = capture_latency_ms(capture, since_ns=start) if capture and capture.exists() \
-        else np.zeros(0)
+    lat, lat_before = np.zeros(0), np.zeros(0)
+    if capture and capture.exists():
+        inside, outside = _window(capture_latency(capture), start)
+        lat, lat_before = inside["latency_ms"], outside["latency_ms"]
     panel = _json(run_dir / "mn_panel.app.json")
     panel_latency = panel.get("loop", {}).get("latency", {})
     panel_lat = panel_latency.get("sensor_to_preq_us", {})
@@ -221,7 +221,7 @@ def build(run_dir: Path, *, source: str, cpu_percent: dict[str, float], settle_s
         latency = {"from": "capture: sensor stamp → PReq to the drive (kernel time)",
                    **_stats(lat)}
         if start is not None:
-            latency["before_window"] = _before(capture_latency_ms(capture, until_ns=start))
+            latency["before_window"] = _before(lat_before)
     elif panel_samples is not None and panel_samples["sensor_ns"].size:
         v = panel_samples["sensor_ns"] / 1e6
         latency = {"from": "panel: sensor stamp → PReq handed to the socket", **_stats(v),

@@ -33,7 +33,7 @@ from epl.dll.cn import CnConfig
 from epl.od import ObjectDictionary
 from epl.pdo_layout import CnPdoLayout
 from epl.runtime.process import identity_from_od, run_cn
-from epl.runtime.status import StatusWriter, app_status_path, samples_path
+from epl.runtime.status import StatusWriter, app_status_path
 
 log = logging.getLogger("appliances")
 
@@ -147,14 +147,9 @@ def run_cn_appliance(appliance: CnAppliance, options: CnOptions, zenoh: ZenohOpt
             raise
         try:
             device.attach(app.app_hooks())
-            samples = samples_path(options.status_file)
-
-            def final() -> dict:
-                if samples:
-                    app.save_samples(samples)
-                return app.snapshot(final=True)
             status = StatusWriter(app_status_path(options.status_file), app.snapshot,
-                                  final=final)
+                                  final=lambda: app.snapshot(final=True),
+                                  save_samples=app.save_samples)
             status.start()
             log.info("%s: node %d, zenoh %s", appliance.name, options.node_id,
                      ", ".join(zenoh.zenoh_connect))

@@ -37,7 +37,7 @@ from epl.device import MnAppHooks, MnDevice
 from epl.dll.mn import ManagingNode
 from epl.od import ObjectDictionary
 from epl.profiles import node_profile
-from epl.runtime.status import StatusWriter, app_status_path, samples_path
+from epl.runtime.status import StatusWriter, app_status_path
 from epl.sdo.errors import SdoConnectionClosed
 
 log = logging.getLogger("mn_panel")
@@ -133,13 +133,9 @@ class PanelApp:
                                  process_after=cam.node_id if cam is not None else None))
 
     def start_status(self, status_file: str | None) -> None:
-        samples = samples_path(status_file)
-
-        def final() -> dict:  # the run's last status, and the samples it summarises
-            if samples:
-                self.latency.save(samples)
-            return self.snapshot(final=True)
-        self._status = StatusWriter(app_status_path(status_file), self.snapshot, final=final)
+        self._status = StatusWriter(app_status_path(status_file), self.snapshot,
+                                    final=lambda: self.snapshot(final=True),
+                                    save_samples=self.latency.save)
         self._status.start()
 
     def stop(self) -> None:

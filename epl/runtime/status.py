@@ -25,12 +25,16 @@ class StatusWriter:
     """Writes a JSON status file every `period_s` from a side thread (never from the cycle).
 
     ``final``: the snapshot of the last write, at stop, if it differs from the live one (e.g.
-    statistics over a whole run, too long to compute while the cycle needs the GIL)."""
+    statistics over a whole run, too long to compute while the cycle needs the GIL).
+    ``save_samples``: called at stop, before that write, with :func:`samples_path` of ``path``:
+    an application's per-sample figures of the run (the self-score windows them)."""
 
     def __init__(self, path: str | None, snapshot: Callable[[], dict], period_s: float = 0.25,
-                 final: Callable[[], dict] | None = None):
+                 final: Callable[[], dict] | None = None,
+                 save_samples: Callable[[str], None] | None = None):
         self.path, self.snapshot, self.period = path, snapshot, period_s
         self.final = final
+        self.save_samples = save_samples
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True) if path else None
 
@@ -58,6 +62,8 @@ class StatusWriter:
         self._stop.set()
         if self._thread is not None and self._thread.is_alive():
             self._thread.join(2.0)  # its write and this last one share the temporary file
+        if self.save_samples is not None and self.path:
+            self.save_samples(samples_path(self.path))
         self.write(self.final)
 
 
@@ -71,11 +77,10 @@ def app_status_path(status_file: str | None) -> str | None:
     return os.path.splitext(status_file)[0] + ".app.json"
 
 
-def samples_path(status_file: str | None) -> str | None:
-    """Where a node's application saves a run's per-sample figures at its end:
-    ``<name>.latency.npz`` beside ``<name>.app.json``; None without a status file."""
-    app = app_status_path(status_file)
-    return None if app is None else app[:-len(".app.json")] + ".latency.npz"
+def samples_path(app_status: str) -> str:
+    """Where an application saves a run's per-sample figures at its end:
+    ``<name>.latency.npz`` beside its ``<name>.app.json``."""
+    return os.path.splitext(app_status.removesuffix(".app.json"))[0] + ".latency.npz"
 
 
 def mn_snapshot(mn: ManagingNode) -> dict:

@@ -35,3 +35,16 @@ def test_the_last_write_is_the_final_snapshot(tmp_path):
     assert json.loads(path.read_text()) == {"live": True}
     w.stop()
     assert json.loads(path.read_text()) == {"live": False}
+
+
+def test_a_runs_samples_are_saved_once_at_stop_beside_the_app_status(tmp_path):
+    saved = []
+    w = StatusWriter(str(tmp_path / "cn_camera.app.json"), lambda: {}, period_s=0.01,
+                     save_samples=saved.append)
+    w.start()
+    time.sleep(0.05)
+    assert saved == []  # not while the run goes on
+    w.stop()
+    assert saved == [str(tmp_path / "cn_camera.latency.npz")]
+    StatusWriter(None, lambda: {}, save_samples=saved.append).stop()  # no status file: none
+    assert len(saved) == 1
