@@ -50,13 +50,13 @@ CONFIG_CYCLES_PER_CN = 32
 
 
 def scale_sdo_timeouts(sdo: SdoClient, n_cns: int, cycle_ns: int) -> None:
-    """The MN's SDO timeouts for `n_cns` CNs configured at once. Each SDO frame of the MN waits
-    in its queue behind one frame per other CN being configured, and the MN's frames alternate
-    with the CNs' answers in the one asynchronous slot per cycle: a frame may leave ~2N cycles
-    after it was queued, while the sequence layer times it from the queueing (50 ms by default,
-    4 tries). So with 30 CNs at 4.5 ms every configuration gave up ("no answer, connection
-    given up"). Raised to 4N cycles per try and 16N cycles per transfer; for the cell's 3 CNs
-    the defaults stay (docs/BENCHMARKS.md, "Scale")."""
+    """The MN's SDO timeouts for `n_cns` CNs configured at once. All of them share the one
+    asynchronous slot per cycle, the MN's frames alternating with the CNs' answers. The
+    sequence layer times a frame from when it leaves (`SequenceLayer.left`), but the CN's answer
+    leaves only when an SoA invites it, up to ~2N cycles later, against a 50 ms default per try;
+    and a whole transfer waits in the queue behind one frame per other CN, ~2N cycles per step,
+    against its own timeout. Raised to 4N cycles per try and 16N cycles per transfer; for the
+    cell's 3 CNs the defaults stay (docs/BENCHMARKS.md, "Scale")."""
     cfg = sdo.seq_config
     sdo.seq_config = dataclasses.replace(cfg, timeout_ns=max(cfg.timeout_ns, 4 * n_cns * cycle_ns))
     sdo.transfer_timeout_ns = max(sdo.transfer_timeout_ns, 16 * n_cns * cycle_ns)
