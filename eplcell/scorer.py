@@ -20,6 +20,7 @@ import click
 import numpy as np
 
 from appliances.common import bus
+from appliances.common.npzfile import save_npz
 from epl.clock import now_ns
 from eplcell.report import tracking_error
 
@@ -100,7 +101,8 @@ class Scorer:
         sizes.update(output)
         # uncompressed: an hour of 1 kHz truth (~200 MB) is written in about a second, where
         # compressing it outlasted the cell's 10 s stop budget and the score was lost
-        np.savez(run_dir / "score.npz", truth=truth)
+        # in small writes: one 16 MiB write() holds a core against the nodes (npzfile)
+        save_npz(run_dir / "score.npz", truth=truth)
         (run_dir / "score.json").write_text(json.dumps({
             "wall_s": wall, "truth_records": int(truth.size), "messages": sizes,
             "raw_events": n_events, "malformed": self.malformed,

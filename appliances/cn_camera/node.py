@@ -48,6 +48,7 @@ from appliances.cn_camera.tracker import Tracker, TrackerParams
 from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
+from appliances.common.npzfile import save_npz
 from epl.clock import mono_ns, now_ns
 from epl.dll.ring import SampleRing
 from epl.constants import NMTState as S
@@ -328,7 +329,7 @@ class CameraApp:
         """The delivered positions' latency parts (ns) and when each PRes left (``t_ns``),
         oldest first, as an .npz: the self-score summarises them over its own window."""
         c = self.counters
-        np.savez(path, t_ns=c.lat_t.newest(), **{k: c.lat[k].newest() for k in LATENCY_PARTS})
+        save_npz(path, t_ns=c.lat_t.newest(), **{k: c.lat[k].newest() for k in LATENCY_PARTS})
 
     def algorithm(self) -> dict:
         """The algorithm's own cost (mask + LDSI + tracker), apart from the node's bus and

@@ -27,6 +27,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from appliances.common.events import EVENT_DTYPE
+from appliances.common.npzfile import save_npy, save_npz
 
 FORMATS = {".aedat4": "aedat4", ".aedat": "aedat", ".npy": "npy", ".npz": "npz",
            ".csv": "csv", ".txt": "csv"}
@@ -361,9 +362,9 @@ def write_events(path: str | os.PathLike, events: np.ndarray, width: int, height
             except AedatError as exc:
                 raise RecordingError(f"{path}: {exc}") from None
         elif kind == "npy":
-            np.save(path, events)
+            save_npy(path, events)
         elif kind == "npz":
-            np.savez(path, events=events, width=np.int64(width), height=np.int64(height))
+            save_npz(path, events=events, width=np.int64(width), height=np.int64(height))
         else:
             with open(path, "w", encoding="ascii") as fh:
                 fh.write("t,x,y,p\n")

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from appliances.common.npzfile import save_npz
 from epl.clock import now_ns
 from epl.dll.ring import SampleRing, order_stats
 
@@ -84,7 +85,7 @@ class LatencyRecorder:
     def save(self, path: str) -> None:
         """The retained samples, oldest first, as ``t_ns`` (PReq left, CLOCK_REALTIME),
         ``sensor_ns`` and ``arrival_ns`` in an .npz (side thread, at the end of a run)."""
-        np.savez(path, t_ns=self.at.newest(), sensor_ns=self.sensor.newest(),
+        save_npz(path, t_ns=self.at.newest(), sensor_ns=self.sensor.newest(),
                  arrival_ns=self.arrival.newest())
 
     def stats(self, final: bool = False) -> dict[str, Any]:

@@ -23,6 +23,7 @@ import numpy as np
 
 from appliances.common import bus
 from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
+from appliances.common.npzfile import save_npz
 
 UNKNOWN_LABEL = 255  # an event batch whose label message never arrived
 
@@ -134,7 +135,7 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
             else _live(duration, frames, list(connect)))
     assert data["events"].dtype == EVENT_DTYPE
     if out_path.suffix == ".npz":
-        np.savez_compressed(out_path, **data)
+        save_npz(out_path, compressed=True, **data)
     else:
         if out_path.suffix == ".aedat":
             from appliances.common.aedat import write_aedat2
@@ -143,7 +144,7 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
             write_aedat2(out_path, data["events"], EVENT_CAMERA.width, EVENT_CAMERA.height)
         else:
             write_aedat4(out_path, data["events"], data.get("frames"), data.get("frame_meta"))
-        np.savez_compressed(out_path.with_name(out_path.name + ".labels.npz"),
-                            labels=data["labels"], truth=data["truth"])
+        save_npz(out_path.with_name(out_path.name + ".labels.npz"), compressed=True,
+                 labels=data["labels"], truth=data["truth"])
     click.echo(f"{out_path}: {len(data['events'])} events"
                + (f", {len(data['frames'])} frames" if frames else ""))
