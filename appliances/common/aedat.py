@@ -44,6 +44,7 @@ from typing import BinaryIO, Iterator, Optional
 import numpy as np
 
 from appliances.common.events import EVENT_DTYPE
+from appliances.common.npzfile import PacedFile
 
 MAGIC_PREFIX = b"#!AER-DAT"
 #: header lines read at most (a header is a few dozen lines; more means this is no AEDAT file)
@@ -323,7 +324,7 @@ def write_aedat2(path: str | Path, events: np.ndarray, width: int, height: int) 
     if len(t) and (t.min() < 0 or t.max() > 0xFFFF_FFFF):
         offset = int(t[0])
     rec["ts"] = ((t - offset) & 0xFFFF_FFFF).astype(np.uint32)
-    with open(path, "wb") as fh:
+    with PacedFile(path) as fh:  # the events in 64 KiB writes, beside a running cell too
         fh.write(b"#!AER-DAT2.0\r\n")
         fh.write(b"# This is a raw AE data file written by eplcell\r\n")
         fh.write(b"# Data format is int32 address, int32 timestamp (8 bytes total), repeated "
