@@ -22,27 +22,52 @@ import numpy as np
 WRITE_CHUNK = 64 * 1024
 
 
-class PacedFile(io.FileIO):
-    """A binary file whose writes reach the kernel WRITE_CHUNK bytes at a time."""
+class PacedFile(io.RawIOBase):
+    """A new binary file (created or truncated) whose writes reach the kernel WRITE_CHUNK bytes
+    at a time; seekable, as zipfile needs.
 
-    def __init__(self, path: str | os.PathLike, mode: str = "wb", chunk: int = WRITE_CHUNK) -> None:
+    Not an io.FileIO: NumPy hands a FileIO (or a buffered file) to ``ndarray.tofile``, one
+    write() of the whole array, and would bypass the pacing."""
+
+    def __init__(self, path: str | os.PathLike, chunk: int = WRITE_CHUNK) -> None:
         if chunk <= 0:
             raise ValueError("chunk must be > 0")
-        super().__init__(os.fspath(path), mode)
+        super().__init__()
         self.chunk = chunk
+        self.name = os.fspath(path)
+        self._fd = os.open(self.name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o666)
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def tell(self) -> int:
+        return os.lseek(self._fd, 0, os.SEEK_CUR)
+
+    def seek(self, pos: int, whence: int = os.SEEK_SET) -> int:
+        return os.lseek(self._fd, pos, whence)
 
     def write(self, data: Any) -> int:
         view = memoryview(data).cast("B")
         done = 0
         while done < len(view):
-            n = self._write_piece(view[done:done + self.chunk])
-            if n is None:  # non-blocking file with nothing written: never for a regular file
-                raise BlockingIOError("write would block")
-            done += n
+            done += self._write_piece(view[done:done + self.chunk])
         return done
 
-    def _write_piece(self, piece: memoryview) -> int | None:
-        return io.FileIO.write(self, piece)
+    def _write_piece(self, piece: memoryview) -> int:
+        return os.write(self._fd, piece)
+
+    def close(self) -> None:
+        if not self.closed:
+            try:
+                os.close(self._fd)
+            finally:
+                super().close()
 
 
 def save_npz(path: str | os.PathLike, *, compressed: bool = False, **arrays: Any) -> None:

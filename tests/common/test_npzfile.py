@@ -34,8 +34,8 @@ def test_a_large_buffer_reaches_the_kernel_in_chunks(tmp_path):
 def test_savez_through_the_paced_file_never_writes_more_than_a_chunk(tmp_path, monkeypatch):
     spies: list[_Spy] = []
 
-    def spy(path, mode="wb", chunk=npzfile.WRITE_CHUNK):
-        s = _Spy(path, mode, chunk)
+    def spy(path, chunk=npzfile.WRITE_CHUNK):
+        s = _Spy(path, chunk)
         spies.append(s)
         return s
 
@@ -57,10 +57,15 @@ def test_save_npz_reads_back_and_keeps_the_name(tmp_path, compressed):
         assert np.array_equal(z["t_ns"], a) and np.array_equal(z["y"], b)
 
 
-def test_save_npy_reads_back(tmp_path):
-    ev = np.zeros(5, dtype=[("t", "<i8"), ("x", "<u2")])
-    ev["t"] = np.arange(5)
+def test_save_npy_is_paced_too_and_reads_back(tmp_path, monkeypatch):
+    # NumPy writes a real file object with one tofile() call: PacedFile must not look like one
+    spies: list[_Spy] = []
+    monkeypatch.setattr(npzfile, "PacedFile", lambda path: spies.append(_Spy(path)) or spies[-1])
+    ev = np.zeros(400_000, dtype=[("t", "<i8"), ("x", "<u2")])  # 4 MB
+    ev["t"] = np.arange(len(ev))
     save_npy(tmp_path / "ev.npy", ev)
+    assert max(spies[0].pieces) <= npzfile.WRITE_CHUNK
+    assert sum(spies[0].pieces) == (tmp_path / "ev.npy").stat().st_size
     assert np.array_equal(np.load(tmp_path / "ev.npy"), ev)
 
 
