@@ -50,12 +50,13 @@ def default_cycle_us(names: tuple[str, ...], cores: int | None = None, rt: bool 
 
     Measured on the 2-core machine (docs/BENCHMARKS.md, "khugepaged"): with real time the six
     appliances hold 1 ms, 19 of 20 30-s runs without a CN drop (the one at the boot) and
-    0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain user, or --no-rt) the nodes
-    share the cores with the plant and the vision PC at equal rights and 1 ms does not hold
-    (docs/BENCHMARKS.md, "Without root at 1 ms": 3.5-22 % skipped, a few drops a run); 2 ms
-    does. It is the vision PC the nodes cannot get ahead of (not its CPU: halving that changed
-    nothing): without it, and for the POWERLINK nodes alone (`--appliances powerlink`), 1 ms
-    holds on two cores either way.
+    0.02-0.17 % of the cycles skipped, at ~150 % of the 200 %. Without real time (a plain
+    user, or --no-rt) the nodes share the cores with the plant and the vision PC at equal
+    rights and 1 ms does not hold (docs/BENCHMARKS.md, "Without root at 1 ms": 3.5-22 %
+    skipped, a few drops a run); 2 ms does. What costs is the vision PC's pipeline and Modbus
+    exchange, in bursts at each frame ("What of the vision PC it is": the frames over zenoh
+    alone cost little, a Modbus server off the MN's GIL gained nothing). Without the vision PC
+    1 ms skips 0.7-3.9 %, and the POWERLINK nodes alone (`--appliances powerlink`) keep 1 ms.
     """
     cores = cores if cores is not None else (os.cpu_count() or 1)
     whole = "plant" in names and "vision_pc" in names
