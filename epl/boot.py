@@ -2,7 +2,9 @@
 
 The cycle engine (:mod:`epl.dll.mn`) moves frames; this module decides what the MN asks of each
 CN while it boots. The engine calls it at fixed points only: :meth:`BootUp.step` once per cycle
-after the asynchronous phase, :meth:`BootUp.on_ident` / :meth:`BootUp.on_status` for each
+after the asynchronous phase (it visits the CNs whose step waits on something, and those whose
+reported NMT state changed, :meth:`BootUp.reported`: a segment of OPERATIONAL CNs costs it
+nothing per CN), :meth:`BootUp.on_ident` / :meth:`BootUp.on_status` for each
 IdentResponse / StatusResponse from a CN, :meth:`BootUp.lost` when the DLL drops a CN, and
 :meth:`BootUp.status_request` / :meth:`BootUp.er` when it schedules a StatusRequest (the error
 signalling of DS 301 §6.5 starts when a CN is identified: :class:`ErrSig`).
@@ -47,6 +49,8 @@ log = logging.getLogger("epl.dll.mn")
 S = NMTState
 _STATES = frozenset(int(s) for s in NMTState)
 _ISOCHRONOUS_MN = frozenset({S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL})
+#: the MN's states in which it waits for its mandatory CNs to reach a boot step
+_BOOTING_MN = frozenset({S.PRE_OPERATIONAL_1, S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE})
 
 
 class CnBoot(IntEnum):  # IntEnum: hashed in C, looked up every cycle
@@ -82,6 +86,10 @@ _COARSE = {Step.IDENTIFY: CnBoot.UNIDENTIFIED, Step.RESET: CnBoot.UNIDENTIFIED,
 #: the order of the CN states a boot goes through (a report below the reached one: fell back)
 _RANK = {S.NOT_ACTIVE: 0, S.PRE_OPERATIONAL_1: 1, S.PRE_OPERATIONAL_2: 2,
          S.READY_TO_OPERATE: 3, S.OPERATIONAL: 4}
+#: the steps that wait on something each cycle (a timeout, a future, the MN's state); in
+#: IDENTIFY the CN is only asked (the scheduler), in OPERATIONAL only watched (BootUp.reported)
+_WAITING = frozenset({Step.RESET, Step.CONFIGURE, Step.WAIT_PREOP2, Step.ENABLE_RTO,
+                      Step.WAIT_START, Step.START})
 
 
 @dataclass(frozen=True)
@@ -161,6 +169,22 @@ class BootUp:
         self.cn: dict[int, CnBootState] = {n: CnBootState() for n in mn.cns}
         #: the CNs not identified (yet, or again): the MN's IdentRequests go to these only
         self.unidentified: set[int] = set(mn.cns)
+        #: the CNs whose step waits on something each cycle (a timeout, the configuration, the
+        #: MN's state): :meth:`step` visits these only, so a segment of OPERATIONAL CNs costs
+        #: the boot-up nothing per cycle whatever its size
+        self.stepping: set[int] = set()
+        #: CNs whose reported NMT state changed since the last step (:meth:`reported`): an
+        #: OPERATIONAL CN is looked at again only then, for a fall back
+        self.changed: set[int] = set()
+        #: CNs whose error signalling wants a StatusRequest (in node order, as asked)
+        self.status_wanted: dict[int, None] = {}
+        t = self.times
+        #: each waiting step's 0x1F89 timeout, ns (0: none)
+        self._timeout = {Step.RESET: t.identification_timeout_us * 1000,
+                         Step.CONFIGURE: t.configuration_timeout_us * 1000,
+                         Step.WAIT_PREOP2: t.timeout_preop2_us * 1000,
+                         Step.ENABLE_RTO: t.timeout_ready_to_op_us * 1000,
+                         Step.START: t.start_cn_timeout_us * 1000}
         cyc = mn.cfg.cycle_us * 1000
         #: an NMT command is sent again when the CN has not moved after this long
         self.resend_ns = max(20 * cyc, 100_000_000)
@@ -169,14 +193,41 @@ class BootUp:
 
     # -- helpers ------------------------------------------------------------------------------
     def _enter(self, view: CnView, step: Step, now: int | None = None) -> None:
-        rec = self.cn[view.spec.node_id]
+        node = view.spec.node_id
+        rec = self.cn[node]
         rec.step = step
         rec.since_ns = rec.sent_ns = mono_ns() if now is None else now
         view.boot = coarse = _COARSE[step]
         if coarse == CnBoot.UNIDENTIFIED:
-            self.unidentified.add(view.spec.node_id)
+            self.unidentified.add(node)
         else:
-            self.unidentified.discard(view.spec.node_id)
+            self.unidentified.discard(node)
+            self.mn.attention.add(node)  # its RS or EN, ignored while unidentified, count now
+        if step in _WAITING:
+            self.stepping.add(node)
+        else:
+            self.stepping.discard(node)
+
+    def reported(self, node: int) -> None:
+        """The NMT state ``node`` reports changed (its PRes, a StatusResponse): its boot step is
+        looked at in the next :meth:`step`, also when it is OPERATIONAL (a fall back)."""
+        self.changed.add(node)
+
+    def assume_operational(self, view: CnView) -> None:
+        """Take a CN as booted, its error signalling initialised: benchmarks and tests that
+        start from a running segment without booting it."""
+        rec = self.cn[view.spec.node_id]
+        self._enter(view, Step.OPERATIONAL)
+        rec.reached, rec.errsig, rec.er = _RANK[S.OPERATIONAL], ErrSig.READY, False
+        self._want_status(view.spec.node_id, rec, False)
+        view.state = S.OPERATIONAL
+
+    def _want_status(self, node: int, rec: CnBootState, due: bool) -> None:
+        rec.status_due = due
+        if due:
+            self.status_wanted[node] = None
+        else:
+            self.status_wanted.pop(node, None)
 
     def _command(self, view: CnView, command: NMTCommandId, now: int) -> None:
         self.mn.send_nmt_command(view.spec.node_id, command)
@@ -228,8 +279,9 @@ class BootUp:
     # -- frames from a CN ---------------------------------------------------------------------
     def on_ident(self, view: CnView, ident: fr.IdentResponse) -> None:
         state = NMTState(ident.nmt_status) if ident.nmt_status in _STATES else None
-        if state is not None:
+        if state is not None and state != view.state:
             view.state = state
+            self.changed.add(view.spec.node_id)
         rec = self.cn[view.spec.node_id]
         if rec.step not in (Step.IDENTIFY, Step.RESET):
             return
@@ -255,7 +307,7 @@ class BootUp:
         view.ident = ident
         view.loss_pres.count = 0
         rec.reached = _RANK.get(state, -1) if state is not None else -1
-        self._start_error_signalling(rec)
+        self._start_error_signalling(view.spec.node_id, rec)
         log.info("CN %d identified (%s, state %s)", view.spec.node_id, ident.host_name or "?",
                  view.state.name)
         configure = self.mn.hooks.configure
@@ -290,37 +342,40 @@ class BootUp:
         return False
 
     # -- error signalling (DS 301 §6.5) ----------------------------------------------------------
-    def _start_error_signalling(self, rec: CnBootState) -> None:
-        rec.errsig, rec.er, rec.errsig_requests, rec.status_due = ErrSig.WAIT_EC1, True, 0, True
+    def _start_error_signalling(self, node: int, rec: CnBootState) -> None:
+        rec.errsig, rec.er, rec.errsig_requests = ErrSig.WAIT_EC1, True, 0
+        self._want_status(node, rec, True)
 
     def _error_signalling(self, view: CnView, rec: CnBootState, ec: bool) -> None:
         """One StatusResponse's EC, as openPOWERLINK's MN takes it."""
+        node = view.spec.node_id
         if rec.errsig == ErrSig.WAIT_EC1:
-            rec.status_due = True
+            self._want_status(node, rec, True)
             if ec and rec.errsig_requests > 0:  # EC = 1 on a second ER = 1 at least
                 rec.errsig, rec.er, rec.errsig_requests = ErrSig.WAIT_EC0, False, 0
             else:
                 rec.errsig_requests += 1
         elif rec.errsig == ErrSig.WAIT_EC0:
             if not ec:
-                rec.errsig, rec.status_due = ErrSig.READY, False
-                log.info("CN %d: error signalling initialised", view.spec.node_id)
+                rec.errsig = ErrSig.READY
+                self._want_status(node, rec, False)
+                log.info("CN %d: error signalling initialised", node)
             elif rec.errsig_requests > ERRSIG_WAIT_EC0_REQUESTS:
-                self._start_error_signalling(rec)
+                self._start_error_signalling(node, rec)
             else:
                 rec.errsig_requests += 1
-                rec.status_due = True
+                self._want_status(node, rec, True)
         elif ec:  # READY, and EC = 1: the CN was reset since; initialise again
-            log.info("CN %d: EC = 1, it was reset; error signalling starts over",
-                     view.spec.node_id)
-            self._start_error_signalling(rec)
+            log.info("CN %d: EC = 1, it was reset; error signalling starts over", node)
+            self._start_error_signalling(node, rec)
 
     def status_request(self, cycle: int) -> tuple[int, bool] | None:
         """A CN whose error signalling wants a StatusRequest now, and its ER flag (the MN's
         scheduler asks once per cycle; each CN at most every other cycle)."""
-        for node, rec in self.cn.items():
-            if rec.status_due and cycle >= rec.status_not_before and rec.step != Step.RESET:
-                rec.status_due = False
+        for node in self.status_wanted:
+            rec = self.cn[node]
+            if cycle >= rec.status_not_before and rec.step != Step.RESET:
+                self._want_status(node, rec, False)
                 rec.status_not_before = cycle + 2
                 return node, rec.er
         return None
@@ -335,23 +390,18 @@ class BootUp:
         if rec.step == Step.RESET:
             return  # what it says may predate the reset; it identifies itself again
         self._error_signalling(view, rec, frame.ec)
-        view.state = NMTState(frame.nmt_status) if frame.nmt_status in _STATES else view.state
+        if frame.nmt_status in _STATES and frame.nmt_status != view.state:
+            view.state = NMTState(frame.nmt_status)
+            self.changed.add(view.spec.node_id)
         view.rs = frame.rs
+        if frame.rs:
+            self.mn.attention.add(view.spec.node_id)
 
     # -- once per cycle -----------------------------------------------------------------------
     def _configured(self, view: CnView, now: int) -> None:
         view.config_future = None
         self._enter(view, Step.WAIT_PREOP2, now)
         self._event(view.spec.node_id, "identified")
-
-    def _timeout_ns(self, step: Step) -> int:
-        t = self.times
-        us = {Step.RESET: t.identification_timeout_us,
-              Step.CONFIGURE: t.configuration_timeout_us,
-              Step.WAIT_PREOP2: t.timeout_preop2_us,
-              Step.ENABLE_RTO: t.timeout_ready_to_op_us,
-              Step.START: t.start_cn_timeout_us}.get(step, 0)
-        return us * 1000
 
     def _cn_step(self, view: CnView, rec: CnBootState, mn_state: NMTState, now: int) -> None:
         step = rec.step
@@ -365,7 +415,7 @@ class BootUp:
                 rec.reached = rank
                 self._enter(view, Step.WAIT_PREOP2, now)
             return
-        timeout = self._timeout_ns(step)
+        timeout = self._timeout.get(step, 0)
         if step == Step.RESET:
             if timeout and now - rec.sent_ns >= timeout:  # no answer: send the reset again
                 rec.timeouts[step.name] = rec.timeouts.get(step.name, 0) + 1
@@ -430,12 +480,15 @@ class BootUp:
     def step(self) -> None:
         """The boot-up's work of one cycle (after the asynchronous phase)."""
         mn = self.mn
-        now = mono_ns()
         st = mn.nmt.state
-        recs = self.cn
-        for node, view in mn.cns.items():
-            self._cn_step(view, recs[node], st, now)
-        if st == S.OPERATIONAL:
+        if self.stepping or self.changed:
+            now = mono_ns()
+            recs, views = self.cn, mn.cns
+            # in node order, as the CNs are polled; a step may move a CN in or out of the set
+            for node in sorted(self.stepping | self.changed):
+                self._cn_step(views[node], recs[node], st, now)
+            self.changed.clear()
+        if st not in _BOOTING_MN:
             return
         mandatory = [v for v in mn.cns.values() if v.spec.mandatory]
         if st == S.PRE_OPERATIONAL_1:

@@ -160,6 +160,10 @@ class ManagingNode:
         self._invite_rr: collections.deque[int] = collections.deque(sorted(self.cns))
         self._status_due = 0
         self._sdo_invites: dict[int, int] = {}
+        #: CNs the asynchronous scheduler must look at: RS > 0 (a frame to invite) or EN != EA
+        #: (error entries to read) was seen; it drops those that need nothing any more, so a
+        #: quiet segment costs it nothing per CN
+        self.attention: set[int] = set()
         self._start_mono = 0
         self._rd = False
         self.timer = CycleTimer(self.cfg.spin_us * 1000)
@@ -294,10 +298,13 @@ class ManagingNode:
         if loss.count:
             loss.count -= 1
         state = _STATE_OF.get(f[3])
-        if state is not None:
+        if state is not view.state and state is not None:
             view.state = state
-        view.rs = f[5] & 0x07
-        view.en = f[4] & fr.PRES_EN != 0
+            self.boot.reported(view.spec.node_id)  # a fall back is looked at in its next step
+        view.rs = rs = f[5] & 0x07
+        view.en = en = f[4] & fr.PRES_EN != 0
+        if rs or en != view.ea:  # a frame to invite, or new error entries to read
+            self.attention.add(view.spec.node_id)
         view.rpdo, view.rpdo_t_ns = bytes(f[10:10 + size]), t_ns
         self.pres_latency_ns[view.spec.node_id].append(latency_ns)
 
@@ -348,11 +355,12 @@ class ManagingNode:
 
     def _schedule(self) -> tuple[RequestedServiceId, int]:
         """Which asynchronous service this cycle's SoA asks for (one per cycle)."""
+        if self.attention:
+            self._settle_attention()
         if self.asnd_queue:
             # its own frame, unless it sent one last cycle and a CN's answer is due
             answers_due = any(self.cns[n].boot != CnBoot.UNIDENTIFIED
-                              for n in self._sdo_invites) \
-                or any(v.rs > 0 for v in self.cns.values())
+                              for n in self._sdo_invites) or self._any_rs()
             if not (self._own_slot_last and answers_due):
                 self._own_slot_last = True
                 return RequestedServiceId.UNSPECIFIED_INVITE, self.node_id
@@ -378,9 +386,10 @@ class ManagingNode:
         due = self.boot.status_request(self.counters.cycles)  # error signalling (epl.boot)
         if due is not None:
             return RequestedServiceId.STATUS_REQUEST, due[0]
-        for v in self.cns.values():  # new error entries signalled (EN != EA): read them
+        for node in sorted(self.attention):  # new error entries signalled (EN != EA): read them
+            v = self.cns[node]
             if v.en != v.ea and v.boot != CnBoot.UNIDENTIFIED:
-                return RequestedServiceId.STATUS_REQUEST, v.spec.node_id
+                return RequestedServiceId.STATUS_REQUEST, node
         if self.boot.unidentified:
             for _ in range(len(self._invite_rr)):
                 node = self._invite_rr[0]
@@ -396,10 +405,17 @@ class ManagingNode:
         return RequestedServiceId.NO_SERVICE, 0
 
     def _any_rs(self) -> bool:
-        for v in self.cns.values():
-            if v.rs:
+        cns = self.cns
+        for node in self.attention:
+            if cns[node].rs:
                 return True
         return False
+
+    def _settle_attention(self) -> None:
+        """Drop the CNs that signal nothing any more (RS = 0, EN = EA) from ``attention``."""
+        cns = self.cns
+        done = [n for n in self.attention if not cns[n].rs and cns[n].en == cns[n].ea]
+        self.attention.difference_update(done)
 
     def _soa_flags(self, svc: int, target: int) -> int:
         """The SoA's EA/ER flags for the invited node (error signalling, DS 301 §6.5): ER in a

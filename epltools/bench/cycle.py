@@ -143,7 +143,6 @@ def _cn_parts(layout_name: str | None, cycles: int) -> dict[str, float]:
 
 def _mn_parts(n_cns: int, cycles: int) -> dict[str, float]:
     """µs per cycle of the MN with ``n_cns`` bare CNs that answer at once, hot."""
-    from epl.boot import ErrSig, Step
     from epl.device import MnDevice
     from epl.dll.mn import CnBoot, CnSpec, MnConfig
     from epl.nmt import NmtEvent
@@ -167,11 +166,8 @@ def _mn_parts(n_cns: int, cycles: int) -> dict[str, float]:
     for ev in (NmtEvent.MANDATORY_CNS_IDENTIFIED, NmtEvent.MANDATORY_CNS_READY,
                NmtEvent.START_OPERATION):
         mn.nmt.handle(ev)
-    for n, v in mn.cns.items():  # every CN booted and OPERATIONAL
-        mn.boot._enter(v, Step.OPERATIONAL)
-        rec = mn.boot.cn[n]
-        rec.reached, rec.errsig, rec.status_due = 4, ErrSig.READY, False
-        v.state = S.OPERATIONAL
+    for v in mn.cns.values():  # every CN booted and OPERATIONAL
+        mn.boot.assume_operational(v)
         assert v.boot == CnBoot.OPERATIONAL
     t0m = time.monotonic_ns()
     best = []

@@ -392,13 +392,12 @@ def fit_line(xs: list[float], ys: list[float]) -> dict[str, float] | None:
 def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
     """What the MN engine's per-cycle bookkeeping costs with N CNs, all OPERATIONAL, without
     any I/O (CPU µs of this thread, in this process, over an in-memory transport): the boot-up's
-    step (once per cycle, every CN), the choice of the cycle's asynchronous service (once per
-    cycle) and one status-file snapshot (the MN's status thread takes four a second, holding
+    step (once per cycle; it visits only the CNs still booting or whose state changed), the
+    choice of the cycle's asynchronous service (once per cycle) and one status-file snapshot (the MN's status thread takes four a second, holding
     the GIL the cycle needs). The rest of the MN's µs per CN per cycle is its I/O: a PReq sent,
     a wait for the PRes, the PRes read."""
-    from epl.boot import CnBoot, Step
-    from epl.constants import NMTState
     from epl.dll.mn import CnSpec, ManagingNode
+    from epl.nmt import NmtEvent
     from epl.runtime.status import mn_snapshot
     from epl.transport.memory import MemoryHub
 
@@ -413,15 +412,14 @@ def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
 
     with MemoryHub() as hub:
         mn = ManagingNode(hub.attach(240), [CnSpec(i) for i in range(1, n + 1)])
-        for node, view in mn.cns.items():
-            view.boot, view.state = CnBoot.OPERATIONAL, NMTState.OPERATIONAL
-            mn.boot.cn[node].step = Step.OPERATIONAL
-            mn.boot.cn[node].reached = 4
+        for ev in (NmtEvent.BOOT_TIMEOUT, NmtEvent.MANDATORY_CNS_IDENTIFIED,
+                   NmtEvent.MANDATORY_CNS_READY, NmtEvent.START_OPERATION):
+            mn.nmt.handle(ev)  # the MN OPERATIONAL, as in a running segment
+        for view in mn.cns.values():
+            mn.boot.assume_operational(view)
         for ring in mn.pres_latency_ns.values():
             for v in range(4096):
                 ring.append(40_000 + v)
-        for _ in range(10):  # the MN's own NMT steps to OPERATIONAL
-            mn.boot.step()
         out = {"boot_step_us": cpu_us(mn.boot.step, cycles),
                # the engine's own scheduler (a private method: what each SoA is made of)
                "schedule_us": cpu_us(mn._schedule, cycles),

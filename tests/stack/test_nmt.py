@@ -89,3 +89,51 @@ def test_mn_boots_three_cns_over_the_memory_hub() -> None:
     assert [c.state for c in cns] == [S.OPERATIONAL] * 3
     assert all(v.boot == CnBoot.OPERATIONAL for v in mn.cns.values())
     assert all(c.counters.pres_sent > 0 for c in cns)
+
+
+@pytest.mark.timeout(40)
+def test_an_operational_cn_that_falls_back_is_led_through_boot_step2_again() -> None:
+    """The MN watches an OPERATIONAL CN only when its reported state changes (BootUp.reported):
+    a CN sent to PRE_OPERATIONAL_2 must still be noticed, enabled and started again, without a
+    reset, and a steady segment leaves nothing for the boot-up to visit each cycle."""
+    from epl.constants import NMTCommandId
+    from epl.dll.mn import MnHooks
+
+    hub = MemoryHub()
+    cns = [ControlledNode(hub.attach(n), CnConfig(n, cycle_us=5000)) for n in (1, 2, 3)]
+    events: list[tuple[int, str]] = []
+    mn = ManagingNode(hub.attach(240), [CnSpec(n, pres_timeout_us=3000) for n in (1, 2, 3)],
+                      MnConfig(cycle_us=5000, boot_listen_ms=5),
+                      hooks=MnHooks(on_cn_event=(lambda n, what: events.append((n, what)),)))
+    stop = threading.Event()
+    threads = [threading.Thread(target=c.run, args=(stop.is_set, 0.005), daemon=True)
+               for c in cns]
+    threads.append(threading.Thread(target=mn.run, args=(stop.is_set,), daemon=True))
+
+    def all_operational() -> bool:
+        return mn.state == S.OPERATIONAL and all(c.state == S.OPERATIONAL for c in cns) and all(
+            v.boot == CnBoot.OPERATIONAL and v.state == S.OPERATIONAL for v in mn.cns.values())
+
+    def wait(cond, seconds: float) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not cond():
+            time.sleep(0.005)
+        return cond()
+
+    for t in threads:
+        t.start()
+    try:
+        assert wait(all_operational, 20), [c.state for c in cns]
+        assert not mn.boot.stepping  # nothing waits: the boot-up's step visits no CN
+        seen: list[S] = []
+        cns[1].nmt.listeners.append(lambda tr: seen.append(tr.new))
+        mn.send_nmt_command(2, NMTCommandId.NMT_ENTER_PRE_OPERATIONAL_2)
+        assert wait(lambda: events.count((2, "operational")) == 2 and all_operational(), 10), (
+            events, cns[1].state, mn.boot.cn[2])
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(5)
+    assert seen[:3] == [S.PRE_OPERATIONAL_2, S.READY_TO_OPERATE, S.OPERATIONAL]
+    assert mn.boot.cn[2].resets == 0 and mn.boot.cn[2].attempt == 1  # led, not reset
+    assert [events.count((n, "operational")) for n in (1, 3)] == [1, 1]
