@@ -22,7 +22,7 @@ from epl.runtime.realtime import (
     disable_transparent_hugepages,
     set_timer_slack,
 )
-from epl.runtime.status import StatusWriter, cn_snapshot, mn_snapshot
+from epl.runtime.status import MnStatus, StatusWriter, cn_snapshot
 from epl.transport.base import ALL_GROUPS, Group, Transport, open_transport
 
 log = logging.getLogger("epl.runtime")
@@ -144,7 +144,8 @@ def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
     """The MN's loop until SIGTERM/SIGINT or `duration`: status file and control socket beside."""
     mn = device.mn
     stop = Stopper(duration)
-    status = StatusWriter(status_file, lambda: mn_snapshot(mn))
+    snapshots = MnStatus(mn)
+    status = StatusWriter(status_file, snapshots.live, final=snapshots.complete)
     status.start()
     server = None
     if control:
@@ -159,7 +160,7 @@ def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
             server.stop()
         status.stop()
         mn.t.close()
-    return mn_snapshot(mn)
+    return snapshots.complete()
 
 
 def run_cn(device: CnDevice, *, duration: float | None, status_file: str | None) -> dict:

@@ -3,6 +3,7 @@ thread (never from the cycle), atomically, so an orchestrator can show a live st
 without touching the cycle."""
 from __future__ import annotations
 
+import collections
 import json
 import os
 import threading
@@ -83,19 +84,63 @@ def samples_path(app_status: str) -> str:
     return os.path.splitext(app_status.removesuffix(".app.json"))[0] + ".latency.npz"
 
 
+#: the most CNs whose PReq -> PRes summary one live MN snapshot computes anew (~20 µs each, with
+#: the GIL the cycle needs); the others show their last one, so with N CNs a summary is at most
+#: ceil(N / 16) snapshots old (the cell's 3 CNs: every one fresh each time)
+SUMMARIES_PER_SNAPSHOT = 16
+
+
+class MnStatus:
+    """The MN's status snapshots: :meth:`live` for the status file four times a second, its
+    PRes-latency summaries computed a bounded number of CNs at a time, round robin, so that its
+    cost does not grow with the segment; :meth:`complete` with every summary computed (the
+    run's last status, and :func:`mn_snapshot`)."""
+
+    def __init__(self, mn: ManagingNode, per_snapshot: int = SUMMARIES_PER_SNAPSHOT) -> None:
+        self.mn = mn
+        self.per_snapshot = per_snapshot
+        self._turn = collections.deque(mn.cns)
+        self._summary: dict[int, dict] = {}
+
+    def live(self) -> dict:
+        self._summarise(min(self.per_snapshot, len(self._turn)))
+        return self._snapshot()
+
+    def complete(self) -> dict:
+        self._summarise(len(self._turn))
+        return self._snapshot()
+
+    def _summarise(self, k: int) -> None:
+        rings, turn = self.mn.pres_latency_ns, self._turn
+        for _ in range(k):
+            n = turn[0]
+            turn.rotate(-1)
+            self._summary[n] = rings[n].summary()
+
+    def _snapshot(self) -> dict:
+        mn, summary, rings = self.mn, self._summary, self.mn.pres_latency_ns
+        for n in mn.cns:
+            if n not in summary:  # not summarised yet: now, once
+                summary[n] = rings[n].summary()
+        return {
+            "node": mn.node_id, "role": "mn", "state": mn.state.name,
+            "counters": jsonable(mn.counters),
+            "cns": {n: {"state": v.state.name, "boot": v.boot.name,
+                        "pres_received": v.pres_received,
+                        "pres_missed": v.pres_missed, "lost": v.lost_count,
+                        "boot_step": mn.boot.cn[n].step.name,
+                        "boot_attempt": mn.boot.cn[n].attempt,
+                        "boot_timeouts": dict(mn.boot.cn[n].timeouts),
+                        "error_signalling": mn.boot.cn[n].errsig.name,
+                        "loss_pres_cumulative": v.loss_pres.cumulative,
+                        "pres_latency_us": summary[n]}
+                    for n, v in mn.cns.items()},
+        }
+
+
 def mn_snapshot(mn: ManagingNode) -> dict:
-    return {
-        "node": mn.node_id, "role": "mn", "state": mn.state.name,
-        "counters": jsonable(mn.counters),
-        "cns": {n: {"state": v.state.name, "boot": v.boot.name, "pres_received": v.pres_received,
-                    "pres_missed": v.pres_missed, "lost": v.lost_count,
-                    "boot_step": mn.boot.cn[n].step.name, "boot_attempt": mn.boot.cn[n].attempt,
-                    "boot_timeouts": dict(mn.boot.cn[n].timeouts),
-                    "error_signalling": mn.boot.cn[n].errsig.name,
-                    "loss_pres_cumulative": v.loss_pres.cumulative,
-                    "pres_latency_us": mn.pres_latency_ns[n].summary()}
-                for n, v in mn.cns.items()},
-    }
+    """The MN's status with every CN's PRes-latency summary computed now."""
+    return MnStatus(mn).complete()
 
 
 def cn_snapshot(cn: ControlledNode) -> dict:

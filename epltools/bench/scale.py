@@ -393,12 +393,13 @@ def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
     """What the MN engine's per-cycle bookkeeping costs with N CNs, all OPERATIONAL, without
     any I/O (CPU µs of this thread, in this process, over an in-memory transport): the boot-up's
     step (once per cycle; it visits only the CNs still booting or whose state changed), the
-    choice of the cycle's asynchronous service (once per cycle) and one status-file snapshot (the MN's status thread takes four a second, holding
-    the GIL the cycle needs). The rest of the MN's µs per CN per cycle is its I/O: a PReq sent,
+    choice of the cycle's asynchronous service (once per cycle) and one status-file snapshot
+    (the MN's status thread takes four a second, holding the GIL the cycle needs; it computes
+    at most SUMMARIES_PER_SNAPSHOT PRes summaries) beside a complete one. The rest of the MN's µs per CN per cycle is its I/O: a PReq sent,
     a wait for the PRes, the PRes read."""
     from epl.dll.mn import CnSpec, ManagingNode
     from epl.nmt import NmtEvent
-    from epl.runtime.status import mn_snapshot
+    from epl.runtime.status import MnStatus
     from epl.transport.memory import MemoryHub
 
     def cpu_us(fn, repeat: int) -> float:
@@ -420,10 +421,15 @@ def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
         for ring in mn.pres_latency_ns.values():
             for v in range(4096):
                 ring.append(40_000 + v)
+        status = MnStatus(mn)
+        status.complete()  # every summary once, as the first live snapshots leave them
         out = {"boot_step_us": cpu_us(mn.boot.step, cycles),
                # the engine's own scheduler (a private method: what each SoA is made of)
                "schedule_us": cpu_us(mn._schedule, cycles),
-               "status_snapshot_us": cpu_us(lambda: json.dumps(mn_snapshot(mn)), 3)}
+               # the status file's snapshot (a bounded number of PRes summaries each time),
+               # and the complete one of a run's end
+               "status_snapshot_us": cpu_us(lambda: json.dumps(status.live()), 3),
+               "status_snapshot_complete_us": cpu_us(lambda: json.dumps(status.complete()), 3)}
         mn.t.close()
     out["per_cycle_per_cn_us"] = round((out["boot_step_us"] + out["schedule_us"]) / n, 3)
     return out
@@ -634,4 +640,5 @@ def _print(out: dict[str, Any]) -> None:
                "status snapshot, 4 a second):")
     for n, b in out["bookkeeping_us"].items():
         click.echo(f"  N={n}: {b['boot_step_us']:g} + {b['schedule_us']:g} per cycle "
-                   f"({b['per_cycle_per_cn_us']:g} per CN); snapshot {b['status_snapshot_us']:g}")
+                   f"({b['per_cycle_per_cn_us']:g} per CN); snapshot {b['status_snapshot_us']:g}, "
+                   f"complete {b['status_snapshot_complete_us']:g}")

@@ -48,3 +48,32 @@ def test_a_runs_samples_are_saved_once_at_stop_beside_the_app_status(tmp_path):
     assert saved == [str(tmp_path / "cn_camera.latency.npz")]
     StatusWriter(None, lambda: {}, save_samples=saved.append).stop()  # no status file: none
     assert len(saved) == 1
+
+
+def test_the_mn_live_snapshot_summarises_a_bounded_number_of_cns_in_turn():
+    """MnStatus.live computes SUMMARIES_PER_SNAPSHOT PRes summaries anew, round robin (its cost
+    does not grow with the segment); complete computes every one; a CN never summarised yet
+    gets its summary at once."""
+    from epl.dll.mn import CnSpec, ManagingNode
+    from epl.runtime.status import SUMMARIES_PER_SNAPSHOT as K, MnStatus, mn_snapshot
+    from epl.transport.memory import MemoryHub
+
+    n_cns = 2 * K + 3
+    with MemoryHub() as hub:
+        mn = ManagingNode(hub.attach(240), [CnSpec(i) for i in range(1, n_cns + 1)])
+        status = MnStatus(mn)
+        first = status.live()  # nothing summarised before: every CN's summary now
+        assert all(c["pres_latency_us"]["n"] == 0 for c in first["cns"].values())
+        for ring in mn.pres_latency_ns.values():
+            ring.append(50_000)
+        fresh = []
+        for _ in range(3):
+            snap = status.live()
+            fresh.append({n for n, c in snap["cns"].items() if c["pres_latency_us"]["n"] == 1})
+        assert [len(f) for f in fresh] == [K, 2 * K, n_cns]  # K more each time, all by the 3rd
+        for ring in mn.pres_latency_ns.values():
+            ring.append(70_000)
+        assert all(c["pres_latency_us"]["n"] == 2 and c["pres_latency_us"]["max"] == 70.0
+                   for c in status.complete()["cns"].values())
+        assert mn_snapshot(mn)["cns"] == status.complete()["cns"]
+        mn.t.close()
