@@ -6,6 +6,13 @@ node's MAC (``02:45:50:4C:00:NN``, :func:`epl.transport.raw.node_mac`) and IPv4 
 (``n<N>``) is a port of the bridge. So frames between nodes are real Ethernet frames crossing real
 veths and a real bridge, and Modbus/TCP or zenoh can cross the same segment over IPv4.
 
+PRes: every CN here drops the other CNs' PRes (a POWERLINK NIC's frame filter), but a bridge
+floods a multicast to every port, and each copy costs the *sender* a veth crossing and a socket
+filter per receiving port: with N CNs each PRes cost O(N), the cycle O(N²). So the bridge holds a
+permanent entry for the PRes group (C_DLL_MULTICAST_PRES) to the MN's port only (``pres_to``;
+``pres_to=None`` floods it, as a hub). A capture at the bridge's ingress (:meth:`Segment.capture`)
+sees every PRes all the same; a capture on a CN's own ``epl0`` no longer shows the other CNs'.
+
 Addresses: POWERLINK node N is ``192.168.100.N/23``; a plain host (``hosts=("vision_pc",)``, no
 node ID) is ``192.168.101.I/23`` (I = 1, 2, ... in order) with MAC ``02:45:50:4C:01:II``. These
 addresses exist only inside the segment's namespaces; nothing is added to the host's own
@@ -41,7 +48,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from epl.constants import NODE_CAMERA, NODE_DRIVE, NODE_IO, NODE_MN
+from epl.constants import MAC_PRES, NODE_CAMERA, NODE_DRIVE, NODE_IO, NODE_MN
 from epl.transport.base import check_node_id
 from epl.transport.raw import NODE_MAC_PREFIX, format_mac, node_mac
 
@@ -271,6 +278,7 @@ class Segment:
         *,
         prefix: str = DEFAULT_PREFIX,
         ipv6: bool = False,
+        pres_to: Iterable[NodeKey] | None = (NODE_MN,),
     ) -> None:
         if not prefix or not prefix.replace("_", "").isalnum():
             raise ValueError(f"netns prefix must be letters/digits, got {prefix!r}")
@@ -278,6 +286,8 @@ class Segment:
         self.run_id = f"{prefix}-{os.getpid()}-{secrets.token_hex(2)}"
         self.bridge_netns = f"{self.run_id}-br"
         self._ipv6 = ipv6
+        #: the hosts the bridge forwards the PRes group to (None: to every port, as a hub)
+        self.pres_to = None if pres_to is None else tuple(pres_to)
         self.hosts: dict[NodeKey, Host] = {}
         for n in nodes:
             n = check_node_id(n)
@@ -331,6 +341,7 @@ class Segment:
                 f"link set {h.port} master {BRIDGE_IFNAME} up",
             ]
         _ip(["-n", self.bridge_netns], bridge)
+        self._forward_pres()
         for h in self.hosts.values():
             _ip(
                 ["-n", h.netns],
@@ -341,6 +352,18 @@ class Segment:
                     f"link set {h.ifname} up",
                 ],
             )
+
+    def _forward_pres(self) -> None:
+        """The bridge's permanent multicast entries for the PRes group (see the module
+        docstring): the listed hosts' ports get it, no other port. Without an entry (no listed
+        host on this segment, or ``pres_to=None``) the bridge floods it."""
+        ports = [self.hosts[k].port for k in self.pres_to or () if k in self.hosts]
+        for port in ports:
+            cmd = ["bridge", "-n", self.bridge_netns, "mdb", "add", "dev", BRIDGE_IFNAME,
+                   "port", port, "grp", format_mac(MAC_PRES), "permanent"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise NetnsError(f"{' '.join(cmd)} failed: {proc.stderr.strip() or proc.returncode}")
 
     def close(self) -> None:
         """Stop every process started here and delete the namespaces; safe to call twice."""

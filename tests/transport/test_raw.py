@@ -13,6 +13,7 @@ from epl.clock import now_ns
 from epl.constants import ETH_MIN_FRAME, MAC_PRES, MAC_SOC
 from epl.transport import Group, open_transport
 from epl.transport.raw import RING_FRAME, RawCapture, node_mac
+from epltools import netns
 
 pytestmark = pytest.mark.netns
 ROOT = Path(__file__).resolve().parents[2]
@@ -134,7 +135,7 @@ def test_flooded_unicast_for_another_mac_is_dropped_as_a_nic_would(segment):
     assert a.counters.dropped_not_ours == 1 and a.counters.recv_frames == 1
 
 
-@pytest.mark.parametrize("segment", [{"nodes": (240, 1)}], indirect=True)
+@pytest.mark.parametrize("segment", [{"nodes": (240, 1), "pres_to": None}], indirect=True)
 def test_only_joined_groups_are_received(segment):
     mn, cn = raw(segment, 240), raw(segment, 1, groups=(Group.SOC,))
     mn.send(bytes([0x04, 0xFF, 0xF0]), Group.PRES)
@@ -279,3 +280,27 @@ def test_a_deferred_soc_never_wakes_the_cn_but_is_read_first(segment):
     assert first.startswith(SOC) and second.startswith(preq)  # the cycle's order
     assert cn.recv(0) is None
     cn.close()
+
+
+@pytest.mark.parametrize("hub", [False, True])
+def test_the_bridge_forwards_a_pres_to_the_mn_only_unless_it_is_a_hub(hub):
+    """Segment(pres_to=...): a CN's PRes reaches the MN's port and no other CN's (each CN drops
+    them anyway, and every flooded copy cost the sender); as a hub every port gets it. The
+    bridge's capture sees it either way."""
+    reason = netns.netns_unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    kw = {"pres_to": None} if hub else {}
+    with netns.Segment((240, 1, 2), prefix="epltest", **kw) as seg:
+        mn, a, b = raw(seg, 240), raw(seg, 1, groups=tuple(Group)), raw(seg, 2)
+        with seg.capture() as cap:
+            b.send(bytes([0x04, 0xFF, 0x02, 0xFD]), Group.PRES)
+            mn.send(SENTINEL, Group.SOA)  # flooded to every CN port: a's end of the wait
+            got = mn.recv(2.0)
+            assert got is not None and got.frame[:3].tobytes() == bytes([0x04, 0xFF, 0x02])
+            first = a.recv(2.0).tobytes()
+            assert first.startswith(bytes([0x04, 0xFF, 0x02]) if hub else SENTINEL)
+            seen = [cap.recv(2.0) for _ in range(2)]
+        assert [(c.ifname, c.data[14]) for c in seen] == [("n2", 0x04), ("n240", 0x05)]
+        for t in (mn, a, b):
+            t.close()
