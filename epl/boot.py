@@ -176,7 +176,7 @@ class BootUp:
         #: CNs whose reported NMT state changed since the last step (:meth:`reported`): an
         #: OPERATIONAL CN is looked at again only then, for a fall back
         self.changed: set[int] = set()
-        #: CNs whose error signalling wants a StatusRequest (in node order, as asked)
+        #: CNs whose error signalling wants a StatusRequest, in the order they came to want one
         self.status_wanted: dict[int, None] = {}
         t = self.times
         #: each waiting step's 0x1F89 timeout, ns (0: none)
