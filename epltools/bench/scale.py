@@ -395,8 +395,8 @@ def bookkeeping_us(n: int, cycles: int = 200) -> dict[str, float]:
     step (once per cycle; it visits only the CNs still booting or whose state changed), the
     choice of the cycle's asynchronous service (once per cycle) and one status-file snapshot
     (the MN's status thread takes four a second, holding the GIL the cycle needs; it computes
-    at most SUMMARIES_PER_SNAPSHOT PRes summaries) beside a complete one. The rest of the MN's µs per CN per cycle is its I/O: a PReq sent,
-    a wait for the PRes, the PRes read."""
+    at most SUMMARIES_PER_SNAPSHOT PRes summaries) beside a complete one. The rest of the MN's
+    µs per CN per cycle is its I/O: a PReq sent, a wait for the PRes, the PRes read."""
     from epl.dll.mn import CnSpec, ManagingNode
     from epl.nmt import NmtEvent
     from epl.runtime.status import MnStatus
