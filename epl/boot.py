@@ -155,8 +155,8 @@ class CnBootState:
     errsig: ErrSig = ErrSig.READY
     er: bool = False  # the ER flag of this CN's next StatusRequest
     errsig_requests: int = 0
-    #: a StatusRequest is due for the error signalling; not before this cycle count
-    status_due: bool = False
+    #: the next StatusRequest for the error signalling (BootUp.status_wanted) not before this
+    #: cycle count
     status_not_before: int = 0
 
 
@@ -219,11 +219,10 @@ class BootUp:
         rec = self.cn[view.spec.node_id]
         self._enter(view, Step.OPERATIONAL)
         rec.reached, rec.errsig, rec.er = _RANK[S.OPERATIONAL], ErrSig.READY, False
-        self._want_status(view.spec.node_id, rec, False)
+        self._want_status(view.spec.node_id, False)
         view.state = S.OPERATIONAL
 
-    def _want_status(self, node: int, rec: CnBootState, due: bool) -> None:
-        rec.status_due = due
+    def _want_status(self, node: int, due: bool) -> None:
         if due:
             self.status_wanted[node] = None
         else:
@@ -344,13 +343,13 @@ class BootUp:
     # -- error signalling (DS 301 §6.5) ----------------------------------------------------------
     def _start_error_signalling(self, node: int, rec: CnBootState) -> None:
         rec.errsig, rec.er, rec.errsig_requests = ErrSig.WAIT_EC1, True, 0
-        self._want_status(node, rec, True)
+        self._want_status(node, True)
 
     def _error_signalling(self, view: CnView, rec: CnBootState, ec: bool) -> None:
         """One StatusResponse's EC, as openPOWERLINK's MN takes it."""
         node = view.spec.node_id
         if rec.errsig == ErrSig.WAIT_EC1:
-            self._want_status(node, rec, True)
+            self._want_status(node, True)
             if ec and rec.errsig_requests > 0:  # EC = 1 on a second ER = 1 at least
                 rec.errsig, rec.er, rec.errsig_requests = ErrSig.WAIT_EC0, False, 0
             else:
@@ -358,13 +357,13 @@ class BootUp:
         elif rec.errsig == ErrSig.WAIT_EC0:
             if not ec:
                 rec.errsig = ErrSig.READY
-                self._want_status(node, rec, False)
+                self._want_status(node, False)
                 log.info("CN %d: error signalling initialised", node)
             elif rec.errsig_requests > ERRSIG_WAIT_EC0_REQUESTS:
                 self._start_error_signalling(node, rec)
             else:
                 rec.errsig_requests += 1
-                self._want_status(node, rec, True)
+                self._want_status(node, True)
         elif ec:  # READY, and EC = 1: the CN was reset since; initialise again
             log.info("CN %d: EC = 1, it was reset; error signalling starts over", node)
             self._start_error_signalling(node, rec)
@@ -375,7 +374,7 @@ class BootUp:
         for node in self.status_wanted:
             rec = self.cn[node]
             if cycle >= rec.status_not_before and rec.step != Step.RESET:
-                self._want_status(node, rec, False)
+                self._want_status(node, False)
                 rec.status_not_before = cycle + 2
                 return node, rec.er
         return None

@@ -114,10 +114,12 @@ def enter_netns(path: str) -> Iterator[None]:
         os.close(back)
 
 
-def _ip(args: Sequence[str], batch: Iterable[str] = (), *, check: bool = True) -> None:
-    """Run ``ip [args] -batch -`` with `batch` lines (or plain ``ip args`` without a batch)."""
+def _ip(args: Sequence[str], batch: Iterable[str] = (), *, check: bool = True,
+        tool: str = "ip") -> None:
+    """Run ``ip [args] -batch -`` with `batch` lines (or plain ``ip args`` without a batch);
+    ``tool="bridge"``: the same with iproute2's ``bridge``."""
     lines = list(batch)
-    argv = ["ip", *args, *(["-batch", "-"] if lines else [])]
+    argv = [tool, *args, *(["-batch", "-"] if lines else [])]
     proc = subprocess.run(
         argv, input="\n".join(lines) + "\n" if lines else None, capture_output=True, text=True
     )
@@ -357,13 +359,11 @@ class Segment:
         """The bridge's permanent multicast entries for the PRes group (see the module
         docstring): the listed hosts' ports get it, no other port. Without an entry (no listed
         host on this segment, or ``pres_to=None``) the bridge floods it."""
-        ports = [self.hosts[k].port for k in self.pres_to or () if k in self.hosts]
-        for port in ports:
-            cmd = ["bridge", "-n", self.bridge_netns, "mdb", "add", "dev", BRIDGE_IFNAME,
-                   "port", port, "grp", format_mac(MAC_PRES), "permanent"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise NetnsError(f"{' '.join(cmd)} failed: {proc.stderr.strip() or proc.returncode}")
+        entries = [f"mdb add dev {BRIDGE_IFNAME} port {self.hosts[k].port} "
+                   f"grp {format_mac(MAC_PRES)} permanent"
+                   for k in self.pres_to or () if k in self.hosts]
+        if entries:
+            _ip(["-n", self.bridge_netns], entries, tool="bridge")
 
     def close(self) -> None:
         """Stop every process started here and delete the namespaces; safe to call twice."""

@@ -13,7 +13,6 @@ from epl.clock import now_ns
 from epl.constants import ETH_MIN_FRAME, MAC_PRES, MAC_SOC
 from epl.transport import Group, open_transport
 from epl.transport.raw import RING_FRAME, RawCapture, node_mac
-from epltools import netns
 
 pytestmark = pytest.mark.netns
 ROOT = Path(__file__).resolve().parents[2]
@@ -282,25 +281,21 @@ def test_a_deferred_soc_never_wakes_the_cn_but_is_read_first(segment):
     cn.close()
 
 
-@pytest.mark.parametrize("hub", [False, True])
-def test_the_bridge_forwards_a_pres_to_the_mn_only_unless_it_is_a_hub(hub):
+@pytest.mark.parametrize("segment", [{"nodes": (240, 1, 2)},
+                                     {"nodes": (240, 1, 2), "pres_to": None}],
+                         indirect=True, ids=["pres_to_mn", "hub"])
+def test_the_bridge_forwards_a_pres_to_the_mn_only_unless_it_is_a_hub(segment):
     """Segment(pres_to=...): a CN's PRes reaches the MN's port and no other CN's (each CN drops
     them anyway, and every flooded copy cost the sender); as a hub every port gets it. The
     bridge's capture sees it either way."""
-    reason = netns.netns_unavailable_reason()
-    if reason:
-        pytest.skip(reason)
-    kw = {"pres_to": None} if hub else {}
-    with netns.Segment((240, 1, 2), prefix="epltest", **kw) as seg:
-        mn, a, b = raw(seg, 240), raw(seg, 1, groups=tuple(Group)), raw(seg, 2)
-        with seg.capture() as cap:
-            b.send(bytes([0x04, 0xFF, 0x02, 0xFD]), Group.PRES)
-            mn.send(SENTINEL, Group.SOA)  # flooded to every CN port: a's end of the wait
-            got = mn.recv(2.0)
-            assert got is not None and got.frame[:3].tobytes() == bytes([0x04, 0xFF, 0x02])
-            first = a.recv(2.0).tobytes()
-            assert first.startswith(bytes([0x04, 0xFF, 0x02]) if hub else SENTINEL)
-            seen = [cap.recv(2.0) for _ in range(2)]
-        assert [(c.ifname, c.data[14]) for c in seen] == [("n2", 0x04), ("n240", 0x05)]
-        for t in (mn, a, b):
-            t.close()
+    hub = segment.pres_to is None
+    mn, a, b = raw(segment, 240), raw(segment, 1, groups=tuple(Group)), raw(segment, 2)
+    with segment.capture() as cap:
+        b.send(bytes([0x04, 0xFF, 0x02, 0xFD]), Group.PRES)
+        mn.send(SENTINEL, Group.SOA)  # flooded to every CN port: a's end of the wait
+        got = mn.recv(2.0)
+        assert got is not None and got.frame[:3].tobytes() == bytes([0x04, 0xFF, 0x02])
+        first = a.recv(2.0).tobytes()
+        assert first.startswith(bytes([0x04, 0xFF, 0x02]) if hub else SENTINEL)
+        seen = [cap.recv(2.0) for _ in range(2)]
+    assert [(c.ifname, c.data[14]) for c in seen] == [("n2", 0x04), ("n240", 0x05)]
