@@ -7,7 +7,8 @@ lost or reordered message.
 Sessions: peer mode with explicit endpoints and multicast scouting OFF, because multicast does not
 cross the cell's network namespaces or container networks. On one host the plant listens on
 ``tcp/127.0.0.1:7447`` (PLANT_ENDPOINT) and every other process connects to it; gossip (on, zenoh's
-default) then lets peers that also listen find each other through the plant.
+default) then lets peers that also listen find each other through the plant. Every session of
+the cell runs zenoh's runtimes on one thread (ZENOH_RUNTIME below).
 
 Payload (all little-endian), one zenoh sample = one message::
 
@@ -238,6 +239,19 @@ def decode(schema: Schema, payload: bytes | memoryview) -> Message:
 
 # --- sessions ------------------------------------------------------------------------------------
 
+#: zenoh's runtimes (rx, acceptor, application, network) handed over to its one tx thread, in
+#: every appliance: a 1 kHz stream needs no more, and zenoh's default of several threads waking
+#: each other per sample (rx-0, rx-1 and net-0 about 1,000 times a second each in the camera)
+#: cost a fifth more CPU per received sample (docs/BENCHMARKS.md, "zenoh on one
+#: thread"). An explicit ZENOH_RUNTIME in the environment wins; "()" is zenoh's own default.
+ZENOH_RUNTIME = "(rx: (handover: tx), acc: (handover: tx), app: (handover: tx), net: (handover: tx))"
+
+
+def _cell_runtime() -> None:
+    """Ask for the cell's runtimes; zenoh reads the variable when its first session opens."""
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+
+
 def make_config(listen: Sequence[str] | None = None, connect: Sequence[str] = (),
                 mode: str = "peer") -> object:
     """A zenoh Config: `mode`, explicit endpoints, multicast scouting off.
@@ -267,6 +281,7 @@ def open_session(listen: Sequence[str] | None = None, connect: Sequence[str] = (
     """Open a zenoh session for the cell (see make_config)."""
     import zenoh
 
+    _cell_runtime()
     return zenoh.open(make_config(listen, connect, mode))
 
 
@@ -295,6 +310,7 @@ def plant_session(listen: Sequence[str] = (PLANT_ENDPOINT,), connect: Sequence[s
     conf.insert_json5(drop + "max_wait_before_drop_fragments",
                       str(PLANT_WAIT_BEFORE_DROP_FRAGMENTS_US))
     conf.insert_json5("transport/link/tx/queue/size/data", str(PLANT_DATA_QUEUE_BATCHES))
+    _cell_runtime()
     return zenoh.open(conf)
 
 

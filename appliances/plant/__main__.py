@@ -6,7 +6,6 @@ cell/io/outputs, as the real table only obeys its valves.
 from __future__ import annotations
 
 import json
-import os
 import resource
 import signal
 import sys
@@ -16,12 +15,6 @@ import click
 
 from appliances.common import bus
 from appliances.common.node_cli import endpoints as _endpoints
-
-#: zenoh's runtimes (rx, acceptor, application, network) handed over to its one tx thread: the
-#: plant's traffic (a 1 kHz stream in, a 1 kHz stream and 64 frames/s out) needs no more, and one
-#: thread doing all of it costs about a third less than five threads waking each other
-#: (docs/bench_plant.md). An explicit ZENOH_RUNTIME in the environment wins.
-ZENOH_RUNTIME = "(rx: (handover: tx), acc: (handover: tx), app: (handover: tx), net: (handover: tx))"
 
 #: the world must keep real time or every sensor stamp ages (a starved plant ran seconds
 #: behind in the whole cell under --rt nodes); a PReq still goes first (nodes: 80)
@@ -51,7 +44,6 @@ def main(seed: int, speed_factor: float, listen: list[str], connect: list[str],
          duration: float | None, frames: bool, light: bool, rt: bool,
          events_from: str | None) -> None:
     """Run the plant: ball, valves, light, robot, event and frame cameras, on zenoh."""
-    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # before zenoh starts its runtimes
     from appliances.plant.core import Plant, PlantConfig, warm_up
     from appliances.plant.process import PlantProcess
     from epl.clock import now_ns

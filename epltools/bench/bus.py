@@ -10,7 +10,11 @@ Variants, run interleaved in each round, in fresh processes:
 - ``kept``: the cell's subscription (``bus.subscribe``: the zenoh thread's Python thread state
   is kept after the first sample, see ``bus._keep_thread_state``);
 - ``per-sample``: zenoh-python's own callback, whose thread state is made and freed per sample;
-each with and without mlockall (the appliances lock their memory when they run real-time).
+each with and without mlockall (the appliances lock their memory when they run real-time),
+and under each of zenoh's runtime layouts asked for (``--runtimes``): ``cell``, the one every
+appliance runs (``bus.ZENOH_RUNTIME``: all of zenoh on its tx thread), and ``zenoh``, zenoh's
+own default (several threads that wake each other per sample). Publisher and subscriber run
+the same layout.
 """
 from __future__ import annotations
 
@@ -34,6 +38,8 @@ from epl.runtime.realtime import lock_memory
 
 ROOT = Path(__file__).resolve().parents[2]
 VARIANTS = ("kept", "per-sample")
+#: --runtimes: ZENOH_RUNTIME of both processes; "()" is zenoh's default
+RUNTIMES = {"cell": bus.ZENOH_RUNTIME, "zenoh": "()"}
 
 
 def _cpu_s() -> float:
@@ -110,16 +116,17 @@ def subscribe(endpoint: str, seconds: float, variant: str, mlock: bool) -> dict:
             "cpu_us_per_sample": round((c1 - c0) / (n1 - n0) * 1e6, 1)}
 
 
-def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,
+def one_run(variant: str, mlock: bool, runtime: str, rate: int, seconds: float, events: int,
             port: int) -> dict:
     endpoint = f"tcp/127.0.0.1:{port}"
     cmd = [sys.executable, "-m", "epltools.bench.bus"]
+    env = {**os.environ, "ZENOH_RUNTIME": RUNTIMES[runtime]}
     pub = subprocess.Popen([*cmd, "publish", endpoint, str(rate), str(seconds + 2), str(events)],
-                           cwd=ROOT)
+                           cwd=ROOT, env=env)
     try:
         out = subprocess.run([*cmd, "subscribe", endpoint, str(seconds), variant,
                               "1" if mlock else "0"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=seconds + 30)
+                             timeout=seconds + 30, env=env)
     finally:
         try:
             pub.wait(timeout=seconds + 30)
@@ -128,7 +135,15 @@ def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,
             pub.wait()
     if out.returncode != 0:
         raise click.ClickException(f"subscriber failed: {out.stderr.strip().splitlines()[-1:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return {**json.loads(out.stdout.strip().splitlines()[-1]), "runtime": runtime}
+
+
+def _runtimes(_ctx: click.Context, _param: click.Parameter, value: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    bad = [n for n in names if n not in RUNTIMES]
+    if bad or not names:
+        raise click.BadParameter(f"{', '.join(bad) or value!r}: choose from {', '.join(RUNTIMES)}")
+    return names
 
 
 @click.command(name="bus")
@@ -142,25 +157,30 @@ def one_run(variant: str, mlock: bool, rate: int, seconds: float, events: int,
               help="rounds; each runs every variant once, interleaved")
 @click.option("--port", type=click.IntRange(1024, 65535), default=17460, show_default=True,
               help="loopback TCP port of the publisher")
+@click.option("--runtimes", default="cell,zenoh", show_default=True, callback=_runtimes,
+              help="zenoh runtime layouts, comma separated: cell (the appliances'), zenoh "
+                   "(zenoh's default)")
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
-def command(rate: int, events: int, seconds: float, runs: int, port: int, as_json: bool) -> None:
-    """CPU per received zenoh sample, the cell's subscription against zenoh-python's own."""
+def command(rate: int, events: int, seconds: float, runs: int, port: int,
+            runtimes: tuple[str, ...], as_json: bool) -> None:
+    """CPU per received zenoh sample: the cell's subscription against zenoh-python's own, the
+    cell's zenoh runtimes against zenoh's default."""
+    configs = [(rt, mlock, variant) for rt in runtimes for mlock in (True, False)
+               for variant in VARIANTS]
     rows: list[dict] = []
     for _ in range(runs):
-        for mlock in (True, False):
-            for variant in VARIANTS:
-                rows.append(one_run(variant, mlock, rate, seconds, events, port))
+        for rt, mlock, variant in configs:
+            rows.append(one_run(variant, mlock, rt, rate, seconds, events, port))
     summary = {}
-    for mlock in (True, False):
-        for variant in VARIANTS:
-            mine = [r for r in rows if r["variant"] == variant and r["mlock"] == mlock
-                    and r["samples"]]
-            if mine:
-                summary[f"{variant}{' mlock' if mlock else ''}"] = {
-                    "cpu_us_per_sample_median": statistics.median(
-                        r["cpu_us_per_sample"] for r in mine),
-                    "cpu_percent_median": statistics.median(r["cpu_percent"] for r in mine),
-                    "runs": [r["cpu_us_per_sample"] for r in mine]}
+    for rt, mlock, variant in configs:
+        mine = [r for r in rows if r["variant"] == variant and r["mlock"] == mlock
+                and r["runtime"] == rt and r["samples"]]
+        if mine:
+            summary[f"{rt} {variant}{' mlock' if mlock else ''}"] = {
+                "cpu_us_per_sample_median": statistics.median(
+                    r["cpu_us_per_sample"] for r in mine),
+                "cpu_percent_median": statistics.median(r["cpu_percent"] for r in mine),
+                "runs": [r["cpu_us_per_sample"] for r in mine]}
     result = {"rate": rate, "events": events, "seconds": seconds,
               "load_1min": os.getloadavg()[0], "summary": summary, "rows": rows}
     if as_json:
@@ -168,7 +188,7 @@ def command(rate: int, events: int, seconds: float, runs: int, port: int, as_jso
         return
     click.echo(f"{rate} samples/s of {events} events, {runs} rounds of {seconds:g} s")
     for name, s in summary.items():
-        click.echo(f"  {name:18s} {s['cpu_us_per_sample_median']:7.1f} µs/sample  "
+        click.echo(f"  {name:24s} {s['cpu_us_per_sample_median']:7.1f} µs/sample  "
                    f"{s['cpu_percent_median']:5.1f} % of a core  (runs: {s['runs']})")
 
 

@@ -100,7 +100,7 @@ class _Peers:
     def __init__(self, endpoint: str, path: str, speed: str, without: tuple[str, ...] = ()) -> None:
         self._dir = tempfile.TemporaryDirectory(prefix="bench-plant-")
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-        env.pop("ZENOH_RUNTIME", None)  # the peers run as the appliances do
+        env.pop("ZENOH_RUNTIME", None)  # the peers run as the appliances do (bus.ZENOH_RUNTIME)
         self.procs = [subprocess.Popen([sys.executable, "-m", "epltools.bench.plant", role,
                                         endpoint, path, speed], env=env)
                       for role in PEERS if role not in without and role != "scorer"]
@@ -255,9 +255,6 @@ def _cell(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: b
 def _breakdown(path: str, speed: str, seconds: float, seed: int, endpoint: str, rt: bool,
                without: tuple[str, ...] = ()) -> dict:
     """The cell scenario with the loop here, its main thread's CPU per tick by part."""
-    from appliances.plant.__main__ import ZENOH_RUNTIME
-
-    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # as the plant's process runs zenoh
     from appliances.common import bus
     from appliances.plant import process as process_mod
     from appliances.plant.core import Plant

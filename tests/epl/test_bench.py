@@ -36,11 +36,15 @@ def test_bench_bus_measures_every_variant_over_a_real_zenoh_link() -> None:
     from tests.helpers import free_port
 
     result = CliRunner().invoke(bus_command, ["--json", "--runs", "1", "--seconds", "3",
-                                              "--rate", "200", "--port", str(free_port())])
+                                              "--rate", "200", "--port", str(free_port()),
+                                              "--runtimes", "cell"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert len(report["rows"]) == 2 * len(VARIANTS)
     for row in report["rows"]:
         assert row["samples"] > 100 and row["cpu_us_per_sample"] > 0, row
+        assert row["runtime"] == "cell"
     bad = CliRunner().invoke(bus_command, ["--rate", "0"])
     assert bad.exit_code == 2 and "rate" in bad.output
+    bad = CliRunner().invoke(bus_command, ["--runtimes", "cell,tokio"])
+    assert bad.exit_code == 2 and "tokio" in bad.output

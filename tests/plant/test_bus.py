@@ -3,6 +3,7 @@ loopback publisher/subscriber with sequence accounting."""
 from __future__ import annotations
 
 import json
+import os
 import struct
 import subprocess
 import sys
@@ -223,3 +224,24 @@ def test_subscribe_keeps_the_zenoh_threads_python_state(endpoint: str) -> None:
     # zenoh has two receiving threads: the first sample each one runs finds no mark, every
     # later one does
     assert sum(not s for s in seen["kept"]) <= 2, seen["kept"]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("runtime", [None, "()"], ids=["cell", "zenoh-default"])
+def test_cell_sessions_run_zenoh_on_its_tx_thread(endpoint: str, runtime: str | None) -> None:
+    """bus's sessions hand zenoh's rx, acceptor, application and network runtimes to its tx
+    thread (bus.ZENOH_RUNTIME): samples still flow, and no other zenoh thread exists. The
+    control, zenoh's own layout ("()"), has them; an explicit ZENOH_RUNTIME wins."""
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if runtime is not None:
+        env["ZENOH_RUNTIME"] = runtime
+    out = subprocess.run([sys.executable, "-m", "tests.plant.runtime_probe", endpoint],
+                         capture_output=True, text=True, timeout=50, cwd=ROOT, env=env)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout.splitlines()[-1])
+    assert seen["samples"] >= 20, seen
+    others = [n for n in seen["threads"] if n.split("-")[0] in ("rx", "acc", "app", "net")]
+    if runtime is None:
+        assert any(n.startswith("tx-") for n in seen["threads"]) and not others, seen
+    else:
+        assert others, seen
