@@ -402,6 +402,33 @@ def _emit_mask(S, O, Src, src_mask, j, mask, at, base, k):
 
 
 @numba.njit(inline="always", **_FAST)
+def _alayer_layout(S):
+    """What both Alayer passes read of the header: inner width and height, one channel's units,
+    the split-polarity mask, where the fired scratch and the Alayer units start."""
+    iw = S[_H_W] - 2
+    ih = S[_H_H] - 2
+    return iw, ih, iw * ih, S[_H_SPLIT], S[_H_FIRED], _D0 + S[_H_SIZE]
+
+
+@numba.njit(inline="always", **_FAST)
+def _fired_event(E, S, q, iw, plane, split, fired0, a0):
+    """The q-th Dlayer event of the fired scratch: its input index k, x, y, time AT, polarity,
+    unit coordinates, AT << 5 and c, its own Alayer unit (on the ON channel's units for an ON
+    event under split polarity)."""
+    k = S[np.uint64(fired0 + q)]
+    off = np.uint64(k * _ES)
+    x = load16(E, off + np.uint64(8))
+    y = load16(E, off + np.uint64(10))
+    at = load64(E, off)
+    pol = load8(E, off + np.uint64(12))
+    ux = x - 1
+    uy = y - 1
+    at5 = at << 5
+    c = a0 + (plane & -(split & np.int64(pol > 0))) + uy * iw + ux
+    return k, x, y, at, pol, ux, uy, at5, c
+
+
+@numba.njit(inline="always", **_FAST)
 def _alayer_pass(E, S, m, O, Src, src_mask, j, mag, bias, DL, ORDERED):
     """The Alayer fan-out of the m Dlayer events in the fired scratch and their Player events,
     appended to the outputs from j; returns the new j.
@@ -412,28 +439,14 @@ def _alayer_pass(E, S, m, O, Src, src_mask, j, mag, bias, DL, ORDERED):
     row (y, then x); for DL > 3 the mask would not fit 64 bits and every slot writes its
     candidate and advances by its flag instead.
     """
-    iw = S[_H_W] - 2
-    ih = S[_H_H] - 2
-    plane = iw * ih
-    split = S[_H_SPLIT]
-    fired0 = S[_H_FIRED]
-    a0 = _D0 + S[_H_SIZE]
+    iw, ih, plane, split, fired0, a0 = _alayer_layout(S)
     own = S[1] != 0  # ERCN
     nbr = S[2] != 0  # ERNC
     inner_w = np.uint64(max(iw - 2 * DL, 0))
     inner_h = np.uint64(max(ih - 2 * DL, 0))
     for q in range(m):
-        k = S[np.uint64(fired0 + q)]
-        off = np.uint64(k * _ES)
-        x = load16(E, off + np.uint64(8))
-        y = load16(E, off + np.uint64(10))
-        at = load64(E, off)
-        pol = load8(E, off + np.uint64(12))
-        ux = x - 1
-        uy = y - 1
-        at5 = at << 5
+        k, x, y, at, pol, ux, uy, at5, c = _fired_event(E, S, q, iw, plane, split, fired0, a0)
         atb = at + bias
-        c = a0 + (plane & -(split & np.int64(pol > 0))) + uy * iw + ux
         # the whole neighbourhood is inner: no clipping tests per slot
         inside = (np.uint64(ux - DL) < inner_w) & (np.uint64(uy - DL) < inner_h)
         base = (x - DL) + ((y - DL) << 16) + (pol << 32)
@@ -492,12 +505,7 @@ def _alayer_pass_rows(E, S, m, O, Src, src_mask, j, mag, bias):
     """_alayer_pass for DL = 1 on an ordered chunk with ERCN and ERNC both non-zero (every
     preset): an inner 3×3 neighbourhood is three alayer_row vector updates; a clipped one (at
     the sensor's edge) goes through the scalar rule."""
-    iw = S[_H_W] - 2
-    ih = S[_H_H] - 2
-    plane = iw * ih
-    split = S[_H_SPLIT]
-    fired0 = S[_H_FIRED]
-    a0 = _D0 + S[_H_SIZE]
+    iw, ih, plane, split, fired0, a0 = _alayer_layout(S)
     ercn = S[1]
     ernc = S[2]
     tm1 = S[4] - 1  # TNE − 1
@@ -508,16 +516,7 @@ def _alayer_pass_rows(E, S, m, O, Src, src_mask, j, mag, bias):
     inner_w = np.uint64(max(iw - 2, 0))
     inner_h = np.uint64(max(ih - 2, 0))
     for q in range(m):
-        k = S[np.uint64(fired0 + q)]
-        off = np.uint64(k * _ES)
-        x = load16(E, off + np.uint64(8))
-        y = load16(E, off + np.uint64(10))
-        at = load64(E, off)
-        pol = load8(E, off + np.uint64(12))
-        ux = x - 1
-        uy = y - 1
-        at5 = at << 5
-        c = a0 + (plane & -(split & np.int64(pol > 0))) + uy * iw + ux
+        k, x, y, at, pol, ux, uy, at5, c = _fired_event(E, S, q, iw, plane, split, fired0, a0)
         if (np.uint64(ux - 1) < inner_w) & (np.uint64(uy - 1) < inner_h):
             mask = np.uint64(
                 alayer_row(S, c - iw - 1, at, at5, cap, m32, shift, ernc, ernc, ernc, tm1, derc)
