@@ -5,6 +5,7 @@ device (epl.device), status file and control socket. Every appliance starts its 
 """
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import signal
@@ -122,6 +123,17 @@ def enter_realtime(cpu: int | None, priority: int = CN_PRIORITY) -> None:
     log.info("%s", apply_realtime(priority, cpu=cpu))
 
 
+def freeze_heap() -> int:
+    """Move every object start-up made (numba's, zenoh's, numpy's, the dictionary's) out of
+    the garbage collector's generations (gc.freeze), so no collection in the loop scans them:
+    a full collection over a camera node's ~130,000 start-up objects holds the GIL for 75-90 ms,
+    80 cycles, and such passes ran during start-up (docs/BENCHMARKS.md, "The garbage
+    collector"). Nothing is collected here (that would be the same pause); start-up's garbage
+    stays (the passes of start-up found next to none). Returns the number of objects frozen."""
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def profiled(fn: Callable[[], None]) -> None:
     """Run the node's loop; under cProfile when ``EPLCELL_PROFILE`` names a file prefix (the
     stats go to ``<prefix>.<pid>``: ``python -m pstats`` reads them). docs/BENCHMARKS.md,
@@ -153,6 +165,7 @@ def run_mn(device: MnDevice, *, duration: float | None, status_file: str | None,
 
         server = ControlServer(control, device)
         server.start()
+    freeze_heap()
     try:
         profiled(lambda: mn.run(stop))
     finally:
@@ -176,6 +189,7 @@ def run_cn(device: CnDevice, *, duration: float | None, status_file: str | None)
         while not stop():
             poll(0.05)
             step()
+    freeze_heap()
     try:
         profiled(loop)
     finally:
