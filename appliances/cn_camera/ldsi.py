@@ -882,12 +882,17 @@ def _small_call(ev, st, out, src, mask, pos):
 
 
 def warm_up() -> None:
-    """Compile (or load from cache) the kernels now, so the first real batch is not late."""
+    """Compile (or load from cache) the kernels now, so the first real batch is not late:
+    the small- and the large-batch path, each for writable and for read-only events (a batch
+    decoded from zenoh is a read-only view, which numba compiles apart; the light switching on
+    sends one large enough for the large path, whose first call in the loop held the camera
+    node 15 ms with the cache, 1 s without)."""
     f = Ldsi(width=8, height=8)
     ev = np.zeros(4, dtype=EVENT_DTYPE)
     ev["x"] = 3
     ev["y"] = 3
     ev["t"] = np.arange(4)
-    f.process(ev)  # the small-batch paths
-    f.process_with_source(ev)
-    f._run(ev, False)  # the large-batch path
+    for batch in (ev, np.frombuffer(ev.tobytes(), dtype=EVENT_DTYPE)):
+        f.process(batch)  # the small-batch paths
+        f.process_with_source(batch)
+        f._run(batch, False)  # the large-batch path

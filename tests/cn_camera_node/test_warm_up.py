@@ -2,7 +2,8 @@
 (hot-pixel mask learning and masking, LDSI, the tracker in either mode) adds no numba
 specialisation. A kernel first compiled inside the loop holds the node's thread for seconds and
 gets the CN dropped (seen with the fresh tracker, which warm_up once missed; a plain user's
-first run compiled it live), and one first loaded from the cache there still holds it for ms."""
+first run compiled it live), and one first loaded from the cache there still holds it for ms
+(the light-on burst's large read-only batch: 15 ms, and the camera was dropped at the boot)."""
 from __future__ import annotations
 
 import json
@@ -48,6 +49,26 @@ PROBE = textwrap.dedent("""
             app.process(m["events"][:1])
         assert app.counters.positions, f"mode {mode}: the stream gave no position"
         assert app.hot.dropped, f"mode {mode}: the mask found no hot pixel to drop"
+    # the table's light coming on floods the sensor: one 1 ms batch of ~21,000 events, a
+    # read-only view as every decoded batch, takes LDSI's large-batch path (more outputs
+    # possible than its small path holds); its first call loaded that path's read-only
+    # specialisation in the loop (15 ms: the camera dropped at the boot), or compiled it (1 s)
+    import numpy as np
+    from appliances.common.events import EVENT_DTYPE
+
+    rng = np.random.default_rng(3)
+    n = 21_000
+    burst = np.zeros(n, EVENT_DTYPE)
+    burst["x"], burst["y"] = rng.integers(1, 127, n), rng.integers(1, 127, n)
+    burst["t"] = 400_000 + np.sort(rng.integers(0, 1000, n))
+    burst = np.frombuffer(burst.tobytes(), dtype=EVENT_DTYPE)
+    assert n * (2 * app.ldsi.params.DL + 1) ** 2 > ldsi._SMALL
+    for learning in (True, False):  # the mask passes the batch through while it learns
+        app = node.CameraApp(pd.object_dictionary())
+        if not learning:
+            app.hot.learn_ms = 0
+            app.hot.restart()
+        app.process(burst)
     after = signatures()
     json.dump({k: v for k, v in after.items() if v != warm.get(k)}, sys.stdout)
 """)
