@@ -113,6 +113,7 @@ class CnCounters:
     frames_undecodable: int = 0
     frames_ignored: int = 0
     preq_stale: int = 0  # PReqs older than a cycle when read: not answered
+    soa_stale: int = 0  # SoAs inviting this node, older than a cycle when read: not answered
     loss_of_soc: ThresholdCounter = field(default_factory=ThresholdCounter)
     resets: int = 0
 
@@ -260,7 +261,7 @@ class ControlledNode:
         elif mt == MessageType.SOC:
             self._on_soc(f, t_ns)
         elif mt == MessageType.SOA:
-            self._on_soa(f)
+            self._on_soa(f, t_ns)
         elif mt == MessageType.ASND:
             if f[1] == me or f[1] == fr.BROADCAST:
                 self._on_asnd(f)
@@ -332,7 +333,7 @@ class ControlledNode:
             self._next_soc_ns = None
             self.nmt.handle(NmtEvent.DLL_ERROR)
 
-    def _on_soa(self, f: memoryview) -> None:
+    def _on_soa(self, f: memoryview, t_ns: int) -> None:
         try:
             soa = fr.SoA._decode(f)
         except fr.DecodeError:
@@ -341,6 +342,13 @@ class ControlledNode:
         if self.nmt.state in (S.NOT_ACTIVE, S.BASIC_ETHERNET):
             self.nmt.handle(NmtEvent.SOC_OR_SOA_RECEIVED)
         if soa.requested_service_target != self.cfg.node_id:
+            return
+        if time.time_ns() - t_ns > self._stale_ns:
+            # an invitation that waited in the socket (the node was starting, stopped or
+            # starved): its asynchronous phase is over, and answering every such SoA at once
+            # put a burst of ASnds into later cycles' phases (a starting camera sent 14
+            # IdentResponses in a row, and the MN's SDO handshake with it went wrong)
+            self.counters.soa_stale += 1
             return
         svc = soa.requested_service_id
         if svc == RequestedServiceId.IDENT_REQUEST:

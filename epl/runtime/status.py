@@ -147,7 +147,7 @@ def cn_snapshot(cn: ControlledNode) -> dict:
     c = cn.counters
     return {"node": cn.cfg.node_id, "role": "cn", "state": cn.state.name,
             "counters": {"preq_received": c.preq_received, "pres_sent": c.pres_sent,
-                         "preq_stale": c.preq_stale,
+                         "preq_stale": c.preq_stale, "soa_stale": c.soa_stale,
                          "soc_received": c.soc_received, "asnd_sent": c.asnd_sent,
                          "frames_undecodable": c.frames_undecodable, "resets": c.resets,
                          "loss_of_soc_cumulative": c.loss_of_soc.cumulative,

@@ -112,3 +112,22 @@ def test_ident_response_reports_the_configuration_written_to_0x1020(seg) -> None
     ident = epl.decode(_ask(mn, dev, R.IDENT_REQUEST))
     assert (ident.verify_configuration_date, ident.verify_configuration_time) == (
         0x3124, 0x03735955)
+
+
+def test_an_invitation_that_waited_in_the_socket_is_not_answered(seg) -> None:
+    """An SoA older than a cycle when the CN reads it (the node was starting, stopped or
+    starved) is counted and dropped, as a stale PReq is: answering each queued one put a burst
+    of ASnds into later asynchronous phases (a starting camera sent 14 IdentResponses in a row
+    and broke the MN's SDO handshake with it). A fresh one is answered (the control)."""
+    import time
+
+    _, mn, dev = seg
+    for _ in range(3):
+        mn.send(fr.encode(fr.SoA(nmt_status=0x6D, requested_service_id=R.IDENT_REQUEST,
+                                 requested_service_target=2)), epl.transport.Group.SOA)
+    time.sleep(0.003)  # three cycles of 1 ms in the socket
+    _drain(dev)
+    assert dev.cn.counters.soa_stale == 3
+    assert mn.recv(0.05) is None, "a stale invitation was answered"
+    assert isinstance(epl.decode(_ask(mn, dev, R.IDENT_REQUEST)), fr.IdentResponse)
+    assert dev.cn.counters.soa_stale == 3
