@@ -443,15 +443,13 @@ def warm_up() -> None:
     it. So each path runs here once on a batch that reaches its kernel (the fresh tracker
     returns early on an empty batch), for both tracker modes and both kinds of input.
     """
-    ldsi_warm_up()
+    ldsi_warm_up()  # LDSI's paths, writable and read-only
     ev = np.zeros(16, dtype=EVENT_DTYPE)
     ev["x"], ev["y"], ev["t"] = 3 + np.arange(16) % 3, 3 + np.arange(16) // 6, np.arange(16)
     # batches decoded from zenoh are read-only views of the payload: numba compiles (and
     # caches) a separate specialisation for those, which would stall the first real batch
     frozen = np.frombuffer(ev.tobytes(), dtype=EVENT_DTYPE)
     filt = Ldsi(width=8, height=8)
-    filt.process(ev)
-    filt.process(frozen)
     for mode in (0, 1):  # the paper's windows, the fresh events (the node's default)
         params = TrackerParams(window=2, radius=1, min_neighbours=1, mode=mode)
         for batch in (ev, frozen, filt.process(frozen)):

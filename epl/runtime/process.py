@@ -123,15 +123,14 @@ def enter_realtime(cpu: int | None, priority: int = CN_PRIORITY) -> None:
     log.info("%s", apply_realtime(priority, cpu=cpu))
 
 
-def freeze_heap() -> int:
+def freeze_heap() -> None:
     """Move every object start-up made (numba's, zenoh's, numpy's, the dictionary's) out of
     the garbage collector's generations (gc.freeze), so no collection in the loop scans them:
     a full collection over a camera node's ~130,000 start-up objects holds the GIL for 75-90 ms,
     80 cycles, and such passes ran during start-up (docs/BENCHMARKS.md, "The garbage
     collector"). Nothing is collected here (that would be the same pause); start-up's garbage
-    stays (the passes of start-up found next to none). Returns the number of objects frozen."""
+    stays (the passes of start-up found next to none)."""
     gc.freeze()
-    return gc.get_freeze_count()
 
 
 def profiled(fn: Callable[[], None]) -> None:
