@@ -13,6 +13,9 @@ tracker is measured:
 - fresh + fit: and the circle fit with its still-ball seed (the node's default: Tracker_Mode_U8 =
   1, the other OD entries at their defaults).
 
+Both fresh variants get each batch's events before LDSI too (after the mask, where there is
+one), as the node does, for the slowing ball (Tracker_RawMinNeighbours_U8).
+
 Per variant: LDSI output events; positions; positions per second while the ball is still (speed
 below 5 mm/s: the event camera sees nothing then, so a new position is noise); the error of the
 positions to the true ball centre at their stamp (truth interpolated), in px on the sensor and
@@ -72,9 +75,10 @@ def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, g
     hot = HotPixelMask(128, 128, P.HOT_LEARN_MS, P.HOT_MIN_HZ) if mask else None
     n_out, pos, ends = 0, [], []
     for b in _batches(ev):
-        out = ldsi.process(hot(b) if hot is not None else b)
+        seen = hot(b) if hot is not None else b
+        out = ldsi.process(seen)
         n_out += len(out)
-        p = tracker.positions(out)
+        p = tracker.positions(out, seen)
         if len(p):
             pos.append(p)
             ends.append(np.full(len(p), (int(b["t"][-1]) // BATCH_US + 1) * BATCH_US))

@@ -44,7 +44,7 @@ from appliances.cn_camera.process_data import (
     VALID,
 )
 from appliances.cn_camera.hotpixel import HotPixelMask
-from appliances.cn_camera.tracker import Tracker, TrackerParams
+from appliances.cn_camera.tracker import RAW_QUIET_US, Tracker, TrackerParams
 from appliances.common.bus import BusSubscriber, Key, Message, StreamStats
 from appliances.common.events import EVENT_DTYPE
 from appliances.common.geometry import EVENT_CAMERA
@@ -236,7 +236,7 @@ class CameraApp:
             t1 = time.perf_counter_ns()
             out = self.ldsi.process(masked)
             t2 = time.perf_counter_ns()
-            pos = self.tracker.positions(out)
+            pos = self.tracker.positions(out, masked)
             t3 = time.perf_counter_ns()
             c.algo_cpu_ns += time.thread_time_ns() - cpu0
             st = c.stage_ns
@@ -450,10 +450,17 @@ def warm_up() -> None:
     # caches) a separate specialisation for those, which would stall the first real batch
     frozen = np.frombuffer(ev.tobytes(), dtype=EVENT_DTYPE)
     filt = Ldsi(width=8, height=8)
+    later = ev.copy()
+    later["t"] += RAW_QUIET_US + 1_000
+    raws = ((ev, later), (frozen, np.frombuffer(later.tobytes(), dtype=EVENT_DTYPE)))
     for mode in (0, 1):  # the paper's windows, the fresh events (the node's default)
-        params = TrackerParams(window=2, radius=1, min_neighbours=1, mode=mode)
+        params = TrackerParams(window=2, radius=1, min_neighbours=1, mode=mode,
+                               raw_min_neighbours=1)
         for batch in (ev, frozen, filt.process(frozen)):
-            Tracker(params=params, width=8, height=8).positions(batch)
+            for raw, quiet in raws:  # the mask passes zenoh's read-only batches through
+                t = Tracker(params=params, width=8, height=8)
+                t.positions(batch, raw)  # an estimate: the slowing ball's ring listens
+                t.positions(batch[:0], quiet)  # LDSI quiet: the slowing ball's estimate
     # the hot-pixel mask's two kernels, learning then masking: the masking kernel runs only
     # once a hot pixel was found, so one pixel fires alone in the learning batch (missed
     # here, it was loaded in the loop when the cell's mask finished learning: 3-5 ms held)

@@ -190,7 +190,7 @@ def track_recording(src: str | Path, params: LdsiParams, tracker_params, *,
             for b in np.split(ev, cuts):
                 masked = hot(b)
                 out = ldsi.process(masked)
-                p = tracker.positions(out)
+                p = tracker.positions(out, masked)
                 if len(p):
                     pos.append(p)
                 q = raw_tracker.positions(masked)

@@ -21,6 +21,8 @@ TRACKER_LIMITS), so the dictionary refuses an out-of-range write with the DS 301
     0x202A  Tracker_BallRadius16_U8 1/16 px, fresh mode: radius of the circle fitted (0: none)
     0x202B  Tracker_MaxSpeed_U16    px/s, fresh mode: an estimate farther than this speed allows
             is not taken (0: no limit)
+    0x202C  Tracker_RawMinNeighbours_U8  fresh mode: once LDSI passes none of a slowing ball's
+            events, estimates from the unfiltered events near it, with this gate (0: off)
     0x2030  Cam_Status_REC (ro)     bus and filter counters, for SDO reads and the HMI
 
 Reading LDSI_Preset_U8 gives the preset last written; single-parameter writes after it make a
@@ -46,11 +48,12 @@ LDSI_INDEX: Mapping[str, int] = MappingProxyType(
 TRACKER_INDEX: Mapping[str, int] = MappingProxyType(
     {"window": 0x2020, "radius": 0x2021, "min_neighbours": 0x2023, "centroid": 0x2024,
      "mode": 0x2027, "max_age_us": 0x2028, "recency_us": 0x2029, "ball_radius16": 0x202A,
-     "max_speed_px_s": 0x202B})
+     "max_speed_px_s": 0x202B, "raw_min_neighbours": 0x202C})
 TRACKER_NAMES: Mapping[str, str] = MappingProxyType(
     {"window": "Window", "radius": "Radius", "min_neighbours": "MinNeighbours",
      "centroid": "Centroid", "mode": "Mode", "max_age_us": "MaxAge", "recency_us": "Recency",
-     "ball_radius16": "BallRadius16", "max_speed_px_s": "MaxSpeed"})
+     "ball_radius16": "BallRadius16", "max_speed_px_s": "MaxSpeed",
+     "raw_min_neighbours": "RawMinNeighbours"})
 #: hot-pixel mask (appliances/cn_camera/hotpixel.py): learning time and rate limit
 HOT_LEARN_INDEX, HOT_MIN_HZ_INDEX = 0x2025, 0x2026
 VALID_TIMEOUT_INDEX = 0x2022

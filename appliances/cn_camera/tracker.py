@@ -54,7 +54,17 @@ tracker has):
   not refresh the previous one's stamp, so the limit grows with the time since, and a track
   that is truly elsewhere is taken up;
 - the stamp is the time of the newest event of the cluster: the estimate is the ball's position
-  then (its error against the truth at that time is what `eplcell bench tracker` measures).
+  then (its error against the truth at that time is what `eplcell bench tracker` measures);
+- the slowing ball (`raw_min_neighbours`): LDSI passes almost none of the events of a ball
+  slower than ~30 mm/s (at the high-speed stop, 2 of the ~90 within 9 px in its last 100 ms:
+  a pixel's few events per edge come too far apart for its dendrites), so the last estimate
+  is up to a pixel short of where the ball comes to rest. Near the last estimate those
+  events are the ball's (the noise there is ~7 per 100 ms), so a second fresh tracker takes
+  the hot-pixel-masked events within RAW_ROI_PX of it, with a gate of `raw_min_neighbours`;
+  once LDSI has given no estimate for RAW_QUIET_US, its estimate is taken if it lies within
+  RAW_REACH_PX of the last one (a ball LDSI lost at ~10 px/s rolls out ~0.9 px at the table's
+  deceleration): anchored there, the noise of a still ball cannot walk it off
+  (docs/bench_ldsi.md, "The slowing ball").
 """
 from __future__ import annotations
 
@@ -98,6 +108,10 @@ class TrackerParams:
     max_speed_px_s: int = param(500, 0, 65_535, "fresh mode: an estimate farther from the last "
                                                 "than a ball this fast can roll is not taken "
                                                 "(0: no limit)", "px/s")
+    raw_min_neighbours: int = param(10, 0, 254, "fresh mode: once LDSI passes none of a slowing "
+                                                "ball's events, estimates from the unfiltered "
+                                                "events near it, this many neighbours for a "
+                                                "winner (0: off)")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -180,6 +194,12 @@ _NO_PRIOR = -(1 << 62)
 RIM_MARGIN = 1.5
 #: px an estimate may move beyond what the speed limit allows (the fit's own scatter)
 STEP_SLACK_PX = 1.5
+#: the slowing ball: unfiltered events within this Chebyshev distance of the last estimate feed
+#: the second tracker; its estimates count after this long without one from LDSI, and only
+#: this near the last one
+RAW_ROI_PX = 9
+RAW_QUIET_US = 20_000
+RAW_REACH_PX = 1.25
 
 
 @numba.njit(cache=True)
@@ -340,6 +360,25 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
     return n_out
 
 
+@numba.njit(cache=True)
+def _ring_take_near(ev, rt, rx, ry, st, ax, ay, roi):
+    """Append the events within ``roi`` px (Chebyshev) of (ax, ay) to a fresh-mode ring
+    without estimating (st: [ring head, ring count, ...], as _track_fresh keeps it)."""
+    size = rt.shape[0]
+    head = st[0]
+    count = st[1]
+    for i in range(ev.shape[0]):
+        if abs(ev[i].x - ax) <= roi and abs(ev[i].y - ay) <= roi:
+            rt[head] = ev[i].t
+            rx[head] = ev[i].x
+            ry[head] = ev[i].y
+            head = (head + 1) % size
+            if count < size:
+                count += 1
+    st[0] = head
+    st[1] = count
+
+
 class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
@@ -353,6 +392,7 @@ class Tracker:
                                                min_neighbours=min_neighbours, centroid=centroid,
                                                mode=0)
         self.width, self.height = int(width), int(height)  # the sensor (fresh mode's fit)
+        self._raw: Tracker | None = None  # fresh mode: the slowing ball's tracker
         self._alloc()
 
     def _alloc(self) -> None:
@@ -364,6 +404,12 @@ class Tracker:
         # fresh mode: ring head, count, last evaluation, last stamp; _F_* (estimate, motion)
         self._st = np.array([0, 0, _NO_PRIOR, _NO_PRIOR], np.int64)
         self._fs = np.zeros(2, np.float64)
+        self._anchor: tuple[int, float, float] | None = None  # the last estimate from LDSI
+        p = self._params
+        self._raw = (Tracker(params=p.replace(min_neighbours=p.raw_min_neighbours,
+                                              raw_min_neighbours=0),
+                             width=self.width, height=self.height)
+                     if p.mode == 1 and p.raw_min_neighbours else None)
 
     @property
     def params(self) -> TrackerParams:
@@ -374,16 +420,23 @@ class Tracker:
         new = params if params is not None else self._params
         if changes:
             new = new.replace(**changes)
-        resize = new.window != self._params.window or new.mode != self._params.mode
+        resize = (new.window != self._params.window or new.mode != self._params.mode
+                  or (new.raw_min_neighbours == 0) != (self._params.raw_min_neighbours == 0))
         self._params = new
         if resize:
             self._alloc()
+        elif self._raw is not None:
+            self._raw.set_params(new.replace(min_neighbours=new.raw_min_neighbours,
+                                             raw_min_neighbours=0))
         return new
 
     def reset(self) -> None:
         self._fill = 0
         self._st[:] = (0, 0, _NO_PRIOR, _NO_PRIOR)
         self._fs[:] = 0.0
+        self._anchor = None
+        if self._raw is not None:
+            self._raw.reset()
 
     @property
     def fresh(self) -> bool:
@@ -399,9 +452,32 @@ class Tracker:
         """Events waiting in the current, incomplete window (paper mode; 0 in fresh mode)."""
         return 0 if self.fresh else self._fill
 
-    def positions(self, filtered: np.ndarray) -> np.ndarray:
+    def positions(self, filtered: np.ndarray, raw: np.ndarray | None = None) -> np.ndarray:
         """All positions (POSITION_DTYPE) this batch gives: the windows it completes (paper
-        mode), or one estimate per EVAL_US of its event time and one at its end (fresh)."""
+        mode), or one estimate per EVAL_US of its event time and one at its end (fresh).
+        ``raw``: the same batch before LDSI (after the hot-pixel mask), for the slowing ball
+        (fresh mode, see the module's docstring)."""
+        pos = self._positions(filtered)
+        if self._raw is None or raw is None:
+            return pos
+        if len(pos):
+            self._anchor = (int(pos["t"][-1]), float(pos["cx"][-1]), float(pos["cy"][-1]))
+        a = self._anchor
+        raw = as_events(raw)
+        if a is None or not raw.shape[0]:
+            return pos
+        r = self._raw
+        if len(pos) or int(raw["t"][-1]) - a[0] < RAW_QUIET_US:  # LDSI sees it: only listen
+            _ring_take_near(raw, r._bt, r._bx, r._by, r._st, a[1], a[2], RAW_ROI_PX)
+            return pos
+        near = raw[(np.abs(raw["x"] - a[1]) <= RAW_ROI_PX) & (np.abs(raw["y"] - a[2]) <= RAW_ROI_PX)]
+        q = r._positions(near) if near.shape[0] else near[:0]
+        if not len(q) or math.hypot(float(q["cx"][-1]) - a[1],
+                                    float(q["cy"][-1]) - a[2]) > RAW_REACH_PX:
+            return pos
+        return q[-1:]
+
+    def _positions(self, filtered: np.ndarray) -> np.ndarray:
         ev = as_events(filtered)
         p = self._params
         if p.mode == 1:

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from appliances.cn_camera.tracker import TRACKER_LIMITS, Position, Tracker, TrackerParams
+from appliances.cn_camera.tracker import (RAW_REACH_PX, TRACKER_LIMITS, Position, Tracker,
+                                          TrackerParams)
 from appliances.common.events import EVENT_DTYPE
 
 
@@ -247,3 +248,52 @@ def test_fresh_gate_and_reset():
     assert t.pending == 0 and t._st[3] < 0  # no previous estimate after a reset
     t.set_params(mode=0)
     assert t.params.mode == 0 and t.pending == 0
+
+
+def _arcs(cx: float, cy: float, t0: int, n: int = 12) -> np.ndarray:
+    """A slowly rolling ball's unfiltered events: its leading and trailing rims (±0.5 rad)."""
+    a = np.linspace(-0.5, 0.5, n)
+    return rim(cx, cy, 6.25, np.r_[a, a + np.pi], t0, 20)
+
+
+def _lose_the_ball(t: Tracker, quiet_raw) -> list[np.ndarray]:
+    """10 ms in which LDSI passes the ball's rim (at x = 40.0), then 60 ms in which it passes
+    nothing and the unfiltered batches are quiet_raw(t0); returns what the quiet batches gave."""
+    for k in range(10):
+        ring = rim(40.0, 60.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False) + k, k * 1000, 40)
+        assert len(t.positions(ring, ring)) == 1
+    none = np.zeros(0, dtype=EVENT_DTYPE)
+    return [t.positions(none, quiet_raw(k * 1000)) for k in range(10, 70)]
+
+
+def test_once_ldsi_passes_nothing_the_unfiltered_events_near_the_ball_move_it():
+    t = fresh(window=40, max_speed_px_s=0)
+    out = _lose_the_ball(t, lambda t0: _arcs(40.6, 60.0, t0))
+    got = [p for p in out if len(p)]
+    # nothing while LDSI may only be pausing (20 ms), then estimates from the raw events
+    assert not any(len(p) for p in out[:10]) and got
+    assert got[-1]["cx"][0] == pytest.approx(40.6, abs=0.25)  # the ball crept 0.6 px on
+    assert got[-1]["cy"][0] == pytest.approx(60.0, abs=0.25)
+    assert got[-1]["neighbours"][0] >= 10
+
+
+def test_the_unfiltered_events_are_taken_only_near_the_last_estimate_and_when_dense():
+    rng = np.random.default_rng(5)
+
+    def noise(t0):  # a still ball: the sensor's noise within the 9 px around it, 1 per ms
+        return _spaced([tuple(rng.integers(-9, 10, size=2) + (40, 60))], t0, 300)
+
+    still = _lose_the_ball(fresh(window=40, max_speed_px_s=0), noise)
+    # the ring's rim events of the last 50 ms (max_age_us) still place it near where it lies,
+    # the noise among them moving it at most RAW_REACH_PX ...
+    assert all(np.hypot(float(p["cx"][0]) - 40.0, float(p["cy"][0]) - 60.0) <= RAW_REACH_PX
+               for p in still if len(p))
+    # ... and once they have aged out, the noise around a still ball gives nothing
+    assert not any(len(p) for p in still[52:])  # batches from 62 ms on
+    # a ball 3 px on is farther than one LDSI lost at ~10 px/s rolls out: not taken
+    far = _lose_the_ball(fresh(window=40, max_speed_px_s=0), lambda t0: _arcs(43.0, 60.0, t0))
+    assert not any(len(p) for p in far)
+    # Tracker_RawMinNeighbours_U8 = 0: LDSI's estimates alone, as before the entry
+    off = _lose_the_ball(fresh(window=40, max_speed_px_s=0, raw_min_neighbours=0),
+                         lambda t0: _arcs(40.6, 60.0, t0))
+    assert not any(len(p) for p in off)
