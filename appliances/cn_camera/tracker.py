@@ -472,8 +472,9 @@ class Tracker:
             return pos
         near = raw[(np.abs(raw["x"] - a[1]) <= RAW_ROI_PX) & (np.abs(raw["y"] - a[2]) <= RAW_ROI_PX)]
         q = r._positions(near) if near.shape[0] else near[:0]
-        if not len(q) or math.hypot(float(q["cx"][-1]) - a[1],
-                                    float(q["cy"][-1]) - a[2]) > RAW_REACH_PX:
+        # "not <=": a non-finite estimate (no such batch seen, but never into the PRes) is out
+        if not len(q) or not math.hypot(float(q["cx"][-1]) - a[1],
+                                        float(q["cy"][-1]) - a[2]) <= RAW_REACH_PX:
             return pos
         return q[-1:]
 
