@@ -329,6 +329,16 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
     return n_out + 1
 
 
+@numba.njit(cache=True, inline="always")
+def _ring_push(rt, rx, ry, head, count, e):
+    """Put event ``e`` at the ring's head; returns the new head and count."""
+    rt[head] = e.t
+    rx[head] = e.x
+    ry[head] = e.y
+    size = rt.shape[0]
+    return (head + 1) % size, min(count + 1, size)
+
+
 @numba.njit(cache=True)
 def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px,
                  max_speed, width, height, out):
@@ -336,19 +346,13 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
     last event and whenever EVAL_US of event time passed since the last one.
     st: [ring head, ring count, time of the last evaluation, stamp of the last estimate];
     fs: see _F_*."""
-    size = rt.shape[0]
     head = st[0]
     count = st[1]
     n_out = 0
     prior = st[3:4]
     n = ev.shape[0]
     for i in range(n):
-        rt[head] = ev[i].t
-        rx[head] = ev[i].x
-        ry[head] = ev[i].y
-        head = (head + 1) % size
-        if count < size:
-            count += 1
+        head, count = _ring_push(rt, rx, ry, head, count, ev[i])
         t = ev[i].t
         if i == n - 1 or t - st[2] >= EVAL_US:
             st[2] = t
@@ -364,17 +368,11 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
 def _ring_take_near(ev, rt, rx, ry, st, ax, ay, roi):
     """Append the events within ``roi`` px (Chebyshev) of (ax, ay) to a fresh-mode ring
     without estimating (st: [ring head, ring count, ...], as _track_fresh keeps it)."""
-    size = rt.shape[0]
     head = st[0]
     count = st[1]
     for i in range(ev.shape[0]):
         if abs(ev[i].x - ax) <= roi and abs(ev[i].y - ay) <= roi:
-            rt[head] = ev[i].t
-            rx[head] = ev[i].x
-            ry[head] = ev[i].y
-            head = (head + 1) % size
-            if count < size:
-                count += 1
+            head, count = _ring_push(rt, rx, ry, head, count, ev[i])
     st[0] = head
     st[1] = count
 
