@@ -254,7 +254,8 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
     idx = np.empty(size, np.int64)
     for k in range(count):
         j = (head - 1 - k) % size
-        if newest - rt[j] > max_age:
+        age = newest - rt[j]
+        if age > max_age or age < 0:  # too old, or from before the sensor's time went back
             break
         idx[m] = j
         m += 1
@@ -377,6 +378,11 @@ def _ring_take_near(ev, rt, rx, ry, st, ax, ay, roi):
     st[1] = count
 
 
+def _raw_params(p: TrackerParams) -> TrackerParams:
+    """The slowing ball's tracker: the fresh tracker's parameters with its own gate."""
+    return p.replace(min_neighbours=p.raw_min_neighbours, raw_min_neighbours=0)
+
+
 class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
@@ -390,7 +396,6 @@ class Tracker:
                                                min_neighbours=min_neighbours, centroid=centroid,
                                                mode=0)
         self.width, self.height = int(width), int(height)  # the sensor (fresh mode's fit)
-        self._raw: Tracker | None = None  # fresh mode: the slowing ball's tracker
         self._alloc()
 
     def _alloc(self) -> None:
@@ -404,9 +409,8 @@ class Tracker:
         self._fs = np.zeros(2, np.float64)
         self._anchor: tuple[int, float, float] | None = None  # the last estimate from LDSI
         p = self._params
-        self._raw = (Tracker(params=p.replace(min_neighbours=p.raw_min_neighbours,
-                                              raw_min_neighbours=0),
-                             width=self.width, height=self.height)
+        #: fresh mode: the slowing ball's tracker
+        self._raw = (Tracker(params=_raw_params(p), width=self.width, height=self.height)
                      if p.mode == 1 and p.raw_min_neighbours else None)
 
     @property
@@ -424,8 +428,7 @@ class Tracker:
         if resize:
             self._alloc()
         elif self._raw is not None:
-            self._raw.set_params(new.replace(min_neighbours=new.raw_min_neighbours,
-                                             raw_min_neighbours=0))
+            self._raw.set_params(_raw_params(new))
         return new
 
     def reset(self) -> None:
@@ -470,9 +473,8 @@ class Tracker:
             return pos
         near = raw[(np.abs(raw["x"] - a[1]) <= RAW_ROI_PX) & (np.abs(raw["y"] - a[2]) <= RAW_ROI_PX)]
         q = r._positions(near) if near.shape[0] else near[:0]
-        # "not <=": a non-finite estimate (no such batch seen, but never into the PRes) is out
-        if not len(q) or not math.hypot(float(q["cx"][-1]) - a[1],
-                                        float(q["cy"][-1]) - a[2]) <= RAW_REACH_PX:
+        if not len(q) or math.hypot(float(q["cx"][-1]) - a[1],
+                                    float(q["cy"][-1]) - a[2]) > RAW_REACH_PX:
             return pos
         return q[-1:]
 
