@@ -302,9 +302,9 @@ def test_the_unfiltered_events_are_taken_only_near_the_last_estimate_and_when_de
 def test_events_from_before_the_sensors_time_went_back_leave_the_window():
     # a plant restarted with an earlier clock: the ring's newer-stamped events are not weighed
     # in (their weight exp(-age / recency) with a negative age overflowed to a NaN position)
-    t = fresh(max_speed_px_s=0)
+    t = fresh(max_speed_px_s=0, min_neighbours=0)
     angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
     t.positions(rim(40.0, 50.0, 6.25, angles, 10_000_000, 20))
-    pos = t.positions(rim(80.0, 50.0, 6.25, angles, 1_000, 20))
+    pos = t.positions(rim(80.0, 50.0, 6.25, angles[::2], 1_000, 20))  # 12: the ring keeps 8 old
     assert len(pos) == 1 and np.isfinite(pos["cx"][0])
     assert pos["cx"][0] == pytest.approx(80.0, abs=0.3)
