@@ -187,6 +187,8 @@ class Cell:
         # inherited by every process the cell starts (the vision PC and the scorer too, which
         # do not set it themselves): a khugepaged pass over any of them stalls a node's core
         disable_transparent_hugepages()
+        if not sandbox.inside():  # inside, the outer `eplcell up` did it (its hmi.sock is live)
+            self.folder.begin()
         if self.transport == "raw":
             from epltools.netns import DEFAULT_PREFIX, Segment, cleanup_stale
 

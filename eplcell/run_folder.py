@@ -31,6 +31,14 @@ from epltools.netns import pid_alive as alive
 RUNS_ROOT = Path(os.environ.get("TMPDIR", "/tmp"), "eplcell")
 
 
+#: what a run leaves besides its logs (which later runs append to) and the HMI's operator token
+#: (kept, so a bookmarked HMI address still works); a new run in the folder removes them first
+#: (RunFolder.begin)
+RUN_OUTPUTS = ("*.pid", "*.argv.json", "*.down", "*.status.json", "*.app.json",
+               "*.latency.npz", "topology.json", "summary.json", "score.npz", "score.json",
+               "score.live.json", "report.json", "report.png", "faults.log",
+               "faults.active.json", "hmi.sock", "mn_panel.sock")
+
 #: the checkout (or site-packages) this eplcell runs from
 CODE_ROOT = Path(__file__).resolve().parents[1]
 
@@ -177,6 +185,29 @@ class RunFolder:
     def is_down(self, name: str) -> bool:
         return self.down_marker(name).exists()
 
+    def begin(self) -> list[str]:
+        """Ready the folder for a new run; the names of what an earlier run left and is gone.
+
+        An earlier run's status files would be read as this run's: the operator saw the old
+        run's closed safety relay in ``cn_io.app.json``, never acknowledged the new one, and
+        the ball never moved (`eplcell compare` into a used folder). Only a cell's run folder
+        (one with ``topology.json``) is cleared; :class:`RunFolderError` while a process an
+        earlier run started there still runs."""
+        if not (self.path / "topology.json").exists():
+            return []
+        for pid_file in sorted(self.path.glob("*.pid")):
+            pid = self.read_pid(pid_file.name[:-len(".pid")])
+            if pid is not None and _started_before(pid, pid_file):
+                raise RunFolderError(
+                    f"{self.path} is in use: {pid_file.stem} of a running cell is pid {pid} "
+                    "(stop that cell, or give --run-dir another folder)")
+        gone = []
+        for pattern in RUN_OUTPUTS:
+            for f in self.path.glob(pattern):
+                f.unlink(missing_ok=True)
+                gone.append(f.name)
+        return sorted(gone)
+
     # -- the latest run ----------------------------------------------------------------------
     def link_current(self) -> None:
         """Point ``RUNS_ROOT/current`` at this folder when it lives there (what `up` does)."""
@@ -189,6 +220,21 @@ class RunFolder:
             os.replace(tmp, RUNS_ROOT / "current")
         except OSError:
             pass
+
+
+def _started_before(pid: int, pid_file: Path) -> bool:
+    """``pid`` is alive and was started before ``pid_file`` was written: the process the file
+    names, not a later one that got its number."""
+    if not alive(pid):
+        return False
+    try:
+        start_ticks = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
+        boot = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                    if line.startswith("btime "))
+        started = boot + start_ticks / os.sysconf("SC_CLK_TCK")
+        return started <= pid_file.stat().st_mtime + 1.0  # btime has whole seconds
+    except (OSError, ValueError, IndexError, StopIteration):
+        return True
 
 
 def latest() -> RunFolder:

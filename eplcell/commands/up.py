@@ -16,6 +16,7 @@ from eplcell import sandbox
 from eplcell.cell import Cell, can_use_netns
 from eplcell.outputs import write_outputs
 from eplcell.preflight import CellStartError
+from eplcell.run_folder import RunFolder, RunFolderError
 from eplcell.topology import APPLIANCES, POWERLINK, START_ORDER, CellOptions
 
 #: the default set of appliances (`--appliances`)
@@ -70,7 +71,7 @@ def start_cell(cell: Cell) -> Iterator[Cell]:
     says what to do (a taken port, no permission), not a traceback."""
     try:
         cell.start()
-    except (CellStartError, OSError, NetnsError) as exc:
+    except (CellStartError, RunFolderError, OSError, NetnsError) as exc:
         cell.stop()
         raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
     except BaseException:
@@ -100,6 +101,15 @@ def _inner_argv(run_dir: str) -> list[str]:
     if "--run-dir" not in rest and not any(a.startswith("--run-dir=") for a in rest):
         rest = [*rest, "--run-dir", run_dir]
     return ["up", *rest]
+
+
+def _begin_run(run_dir: str) -> None:
+    """Make ``run_dir`` and clear what an earlier run left there (eplcell.run_folder)."""
+    try:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        RunFolder(run_dir).begin()
+    except (OSError, RunFolderError) as exc:
+        raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
 
 
 def _default_run_dir() -> str:
@@ -155,7 +165,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         no_sandbox = sandbox.unavailable_reason()
         if no_sandbox is None:
             run_dir = run_dir or _default_run_dir()
-            Path(run_dir).mkdir(parents=True, exist_ok=True)
+            _begin_run(run_dir)
             click.echo(f"eplcell: {why_not}: the cell runs in a user namespace of your own "
                        "(raw Ethernet in namespaces, no real-time priorities)", err=True)
             sys.exit(sandbox.run(_inner_argv(run_dir), run_dir, 8080))
@@ -211,8 +221,9 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
     # the HMI's operator token, made here so it can be printed before the panel runs
     from appliances.mn_panel.hmi.server import load_or_create_token
 
+    if not sandbox.inside():
+        _begin_run(run_dir)
     try:
-        Path(run_dir).mkdir(parents=True, exist_ok=True)
         hmi_token = load_or_create_token(Path(run_dir, "hmi.token"))
     except OSError as exc:
         raise click.ClickException(f"the cell cannot start: {start_error(exc)}") from None
