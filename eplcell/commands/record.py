@@ -15,6 +15,7 @@ Live (default) it subscribes to a running plant; --offline runs the plant in-pro
 """
 from __future__ import annotations
 
+import os
 import pathlib
 import time
 
@@ -131,9 +132,23 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
     for ep in connect:
         if "/" not in ep or ":" not in ep:
             raise click.BadParameter(f"{ep!r} is not a zenoh endpoint", param_hint="--connect")
+    folder = out_path.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        # before the recording, which a failed write would lose
+        raise click.BadParameter(f"{folder}: no folder to write to", param_hint="-o")
     data = (_offline(duration, frames, seed, path_name, speed) if offline
             else _live(duration, frames, list(connect)))
     assert data["events"].dtype == EVENT_DTYPE
+    try:
+        _write(out_path, data)
+    except OSError as exc:
+        raise click.ClickException(f"{out_path}: {exc.strerror or exc}") from None
+    click.echo(f"{out_path}: {len(data['events'])} events"
+               + (f", {len(data['frames'])} frames" if frames else ""))
+
+
+def _write(out_path: pathlib.Path, data: dict) -> None:
+    """The recording as ``out_path``'s suffix says (AEDAT's labels beside it, .labels.npz)."""
     if out_path.suffix == ".npz":
         save_npz(out_path, compressed=True, **data)
     else:
@@ -146,5 +161,3 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
             write_aedat4(out_path, data["events"], data.get("frames"), data.get("frame_meta"))
         save_npz(out_path.with_name(out_path.name + ".labels.npz"), compressed=True,
                  labels=data["labels"], truth=data["truth"])
-    click.echo(f"{out_path}: {len(data['events'])} events"
-               + (f", {len(data['frames'])} frames" if frames else ""))

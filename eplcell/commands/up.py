@@ -208,6 +208,12 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
         if "plant" not in names:
             raise click.UsageError("--events-from: the plant replays the recording; it is not "
                                    "in --appliances")
+        from appliances.common.recordings import RecordingError, open_events
+
+        try:  # its header now, not after the cell has started (the plant reads it all)
+            open_events(events_from)
+        except RecordingError as exc:
+            raise click.BadParameter(str(exc), param_hint="--events-from") from None
         events_from = str(Path(events_from).resolve())
         click.echo("eplcell: events from the recording (the tracking error is scored against "
                    "the simulated ball, not the recorded object)", err=True)

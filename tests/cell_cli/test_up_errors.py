@@ -58,3 +58,28 @@ def test_up_that_cannot_make_its_run_folder_is_one_line(tmp_path: Path) -> None:
     assert r.returncode == 1, r.stderr
     lines = r.stderr.strip().splitlines()
     assert lines[-1].startswith("Error: the cell cannot start:") and "Traceback" not in r.stderr
+
+
+def test_up_with_an_unreadable_recording_stops_before_the_cell_starts(tmp_path: Path) -> None:
+    """The recording's header is read by `up` itself: no cell starts only for its plant to
+    refuse the file."""
+    bad = tmp_path / "bad.aedat"
+    bad.write_bytes(b"nothing here")
+    run = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--transport", "udp",
+                        "--duration", "1", "--run-dir", str(run), "--events-from", str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert "--events-from" in last and "not an AEDAT" in last and "Traceback" not in r.stderr
+    assert not (run / "topology.json").exists()  # no cell was started
+
+
+def test_record_into_a_missing_folder_is_refused_before_it_records(tmp_path: Path) -> None:
+    """Checked first: a write that fails after the recording loses the recording."""
+    out = tmp_path / "no-such-folder" / "rec.npz"
+    r = subprocess.run([sys.executable, "-m", "eplcell", "record", "--offline", "--duration",
+                        "600", "-o", str(out)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1].endswith(
+        f"{out.parent}: no folder to write to") and "Traceback" not in r.stderr
