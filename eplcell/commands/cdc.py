@@ -21,6 +21,7 @@ from epl.profiles import (
     node_profile,
 )
 from eplcell.appliance_profiles import APPLIANCE_OF
+from eplcell.commands.output_file import OutputFile
 
 #: DS 301 TIME_OF_DAY: days since 1984-01-01 and ms since midnight
 EPOCH_1984 = dt.datetime(1984, 1, 1, tzinfo=dt.UTC)
@@ -67,7 +68,7 @@ def parse_cns(text: str) -> dict[int, tuple[int, int] | None]:
 
 
 @click.command("cdc")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True),
+@click.option("-o", "--output", type=OutputFile(),
               default="mnobd.cdc", show_default=True)
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=1000, show_default=True)
 @click.option("--cns", "cns", default="", help="foreign CNs besides the cell's: N, N=any, "

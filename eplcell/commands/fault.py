@@ -16,6 +16,7 @@ from typing import Any
 import click
 
 from eplcell import faults as F
+from eplcell.commands.output_file import OutputFile
 
 
 def _run(run_dir: str | None) -> F.RunCell:
@@ -249,7 +250,7 @@ def figures_cmd(capture, as_json, run_dir) -> None:
 @click.option("--start", "start_cell", is_flag=True, help="start a cell of its own for the soak")
 @click.option("--transport", type=click.Choice(["raw", "udp"]), default="raw", show_default=True)
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=1000, show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", type=OutputFile(), default=None,
               help="write samples and summary as JSON here")
 @_run_dir
 def soak_cmd(duration, start_cell, transport, cycle_us, out, run_dir) -> None:
@@ -277,7 +278,7 @@ def soak_cmd(duration, start_cell, transport, cycle_us, out, run_dir) -> None:
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=1000, show_default=True)
 @click.option("--pres-timeout-us", type=click.IntRange(50, 100_000), default=None)
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="figures as JSON")
+@click.option("--out", type=OutputFile(), default=None, help="figures as JSON")
 def campaign_cmd(cycle_us, pres_timeout_us, run_dir, out) -> None:
     """Start a raw cell with a capture, inject the standard faults one by one, print a table
     of what the cell did (markdown)."""

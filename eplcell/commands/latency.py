@@ -8,12 +8,14 @@ import sys
 
 import click
 
+from eplcell.commands.output_file import OutputFile
+
 
 @click.command()
 @click.argument("file", type=click.Path(dir_okay=False), required=False)
 @click.option("--json", "as_json", is_flag=True,
               help="Print the report as one JSON object (--live: one JSON line a window).")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
+@click.option("--plot", "plot_path", type=OutputFile(),
               help="Write jitter and response-time histograms to this PNG.")
 @click.option("--cycle-us", type=click.FloatRange(min=0, min_open=True),
               help="Configured cycle time (0x1006) in µs; default: the cell's, or the median "

@@ -10,6 +10,7 @@ from typing import Mapping
 
 from appliances.cn_camera.ldsi import LDSI_LIMITS, LdsiParams
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
+from eplcell.commands.output_file import OutputFile
 from eplcell.progress import progress_bar
 
 _TIME_UNITS = {"us": 1, "ms": 1000, "s": 1_000_000}
@@ -74,7 +75,7 @@ def presets_option(f):
 @click.command("ldsi")
 @click.argument("input_path", metavar="INPUT",
                 type=click.Path(exists=True, dir_okay=False, readable=True))
-@click.option("-o", "--output", "output_path", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", "output_path", required=True, type=OutputFile(),
               help="Output file: .aedat4, .aedat (AEDAT 2.0), .npy, .npz or .csv (by "
                    "extension).")
 @click.option("--preset", type=click.Choice(list(PRESETS)), default=DEFAULT_PRESET,

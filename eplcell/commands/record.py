@@ -15,7 +15,6 @@ Live (default) it subscribes to a running plant; --offline runs the plant in-pro
 """
 from __future__ import annotations
 
-import os
 import pathlib
 import time
 
@@ -25,6 +24,7 @@ import numpy as np
 from appliances.common import bus
 from appliances.common.events import EVENT_DTYPE, LABEL_DTYPE
 from appliances.common.npzfile import save_npz
+from eplcell.commands.output_file import OutputFile
 
 UNKNOWN_LABEL = 255  # an event batch whose label message never arrived
 
@@ -111,7 +111,7 @@ def write_aedat4(path: pathlib.Path, events: np.ndarray, frames: np.ndarray | No
 @click.command()
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), required=True,
               help="seconds to record")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), required=True,
+@click.option("-o", "--output", type=OutputFile(), required=True,
               help="FILE.npz, FILE.aedat4 or FILE.aedat (AEDAT 2.0)")
 @click.option("--frames/--no-frames", default=False, show_default=True, help="also the frames")
 @click.option("--connect", multiple=True, default=[bus.PLANT_ENDPOINT], show_default=True,
@@ -132,10 +132,6 @@ def command(duration: float, output: str, frames: bool, connect: tuple[str, ...]
     for ep in connect:
         if "/" not in ep or ":" not in ep:
             raise click.BadParameter(f"{ep!r} is not a zenoh endpoint", param_hint="--connect")
-    folder = out_path.parent
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        # before the recording, which a failed write would lose
-        raise click.BadParameter(f"{folder}: no folder to write to", param_hint="-o")
     data = (_offline(duration, frames, seed, path_name, speed) if offline
             else _live(duration, frames, list(connect)))
     assert data["events"].dtype == EVENT_DTYPE

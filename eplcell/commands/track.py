@@ -13,15 +13,16 @@ import click
 from appliances.cn_camera.presets import DEFAULT_PRESET, PRESETS
 from appliances.cn_camera.tracker import TRACKER_LIMITS, TrackerParams
 from eplcell.commands.ldsi import build_params, echo_report_json, preset_table, presets_option
+from eplcell.commands.output_file import OutputFile
 from eplcell.progress import progress_bar
 
 
 @click.command("track")
 @click.argument("input_path", metavar="REC",
                 type=click.Path(exists=True, dir_okay=False, readable=True))
-@click.option("-o", "--output", "output_path", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", "output_path", required=True, type=OutputFile(),
               help="Positions as CSV: t_us,x_px,y_px,neighbours.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--plot", "plot_path", type=OutputFile(), default=None,
               help="Also draw the track (PNG).")
 @click.option("--preset", type=click.Choice(list(PRESETS)), default=DEFAULT_PRESET,
               show_default=True, help="LDSI filtering level.")

@@ -14,6 +14,7 @@ import click
 from epltools.netns import NetnsError
 from eplcell import sandbox
 from eplcell.cell import Cell, can_use_netns
+from eplcell.commands.output_file import OutputFile
 from eplcell.outputs import write_outputs
 from eplcell.preflight import CellStartError
 from eplcell.run_folder import RunFolder, RunFolderError
@@ -125,7 +126,7 @@ def _default_run_dir() -> str:
 @click.option("--cycle-us", type=click.IntRange(200, 100_000), default=None,
               help="POWERLINK cycle (0x1006) [default: 1000; the whole cell without real time "
                    "on < 4 cores: 2000]")
-@click.option("--capture", type=click.Path(dir_okay=False), default=None,
+@click.option("--capture", type=OutputFile(), default=None,
               help="write every frame of the segment to this pcap")
 @click.option("--run-dir", type=click.Path(file_okay=False), default=None)
 @click.option("--rt/--no-rt", default=None,
@@ -138,7 +139,7 @@ def _default_run_dir() -> str:
 @click.option("--path", "path_", type=click.IntRange(1, 3), default=None)
 @click.option("--speed", type=click.Choice(["low", "medium", "high"]), default=None)
 @click.option("--seed", type=int, default=None)
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--report", "report_path", type=OutputFile(), default=None,
               help="write the self-score as JSON here (and a picture beside it, .png)")
 @click.option("--cdc", type=click.Path(dir_okay=False, exists=True), default=None,
               help="boot the panel from this CDC (`eplcell cdc`): CNs, cycle, each CN's DCF")

@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import click
 
+from eplcell.commands.output_file import OutputFile
+
 
 @click.command("xdd")
 @click.argument("node")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True),
+@click.option("-o", "--output", type=OutputFile(),
               help="file to write (default: standard output)")
 @click.option("--actual", is_flag=True,
               help="also give each entry's current value (actualValue, XDC style)")

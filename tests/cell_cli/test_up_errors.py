@@ -75,11 +75,23 @@ def test_up_with_an_unreadable_recording_stops_before_the_cell_starts(tmp_path: 
     assert not (run / "topology.json").exists()  # no cell was started
 
 
-def test_record_into_a_missing_folder_is_refused_before_it_records(tmp_path: Path) -> None:
-    """Checked first: a write that fails after the recording loses the recording."""
-    out = tmp_path / "no-such-folder" / "rec.npz"
-    r = subprocess.run([sys.executable, "-m", "eplcell", "record", "--offline", "--duration",
-                        "600", "-o", str(out)], capture_output=True, text=True, timeout=60)
+@pytest.mark.parametrize("args", [
+    ["record", "--offline", "--duration", "600", "-o", "{out}.npz"],
+    ["up", "--transport", "udp", "--duration", "600", "--report", "{out}.json"],
+    ["up", "--duration", "600", "--capture", "{out}.pcap"],
+    ["track", "{rec}", "-o", "{tmp}/pos.csv", "--plot", "{out}.png"],
+    ["ldsi", "{rec}", "-o", "{out}.npz"],
+], ids=["record", "up-report", "up-capture", "track-plot", "ldsi"])
+def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path: Path,
+                                                                  args: list[str]) -> None:
+    """Checked as the command starts: a write that fails at its end loses the recording, the
+    run or the capture (`record` lost a recording so, with a traceback)."""
+    rec = tmp_path / "rec.csv"
+    rec.write_text("t,x,y,p\n1,2,3,1\n")
+    out = tmp_path / "no-such-folder" / "out"
+    argv = [a.format(out=out, rec=rec, tmp=tmp_path) for a in args]
+    r = subprocess.run([sys.executable, "-m", "eplcell", *argv], capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines()[-1].endswith(
-        f"{out.parent}: no folder to write to") and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines()[-1].endswith(f"{out.parent}: no such folder")
+    assert "Traceback" not in r.stderr and not (tmp_path / "pos.csv").exists()
