@@ -109,11 +109,13 @@ class CaptureThread(threading.Thread):
     def frames(self) -> int:
         return self._w.count
 
-    def stop(self) -> None:
+    def stop(self) -> int:
+        """Stop, close the file; the frames the capture lost (its ring overflowed)."""
         self._halt.set()
         self.join(2)
         self._cap.close()
         self._f.close()
+        return self._cap.lost()
 
 
 class Cell:
@@ -431,8 +433,12 @@ class Cell:
             self.hmi.stop()
             self.hmi = None
         if self.capture:
-            self.capture.stop()
+            lost = self.capture.stop()
             self.capture = None
+            if lost:  # else whole cycles missing from the file read as the cell's
+                print(f"eplcell: the capture lost {lost} frames (its ring overflowed): cycles "
+                      f"missing from {self.capture_path} are the capture's, not the cell's",
+                      file=sys.stderr)
         if self.segment is not None:
             self.segment.close()
             self.segment = None

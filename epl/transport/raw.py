@@ -172,6 +172,34 @@ def cn_slot_filter(node_id: int, *, soc: bool = True) -> list[tuple[int, int, in
     ])
 
 
+#: classic BPF ancillary loads (<linux/filter.h>: SKF_AD_OFF + SKF_AD_PKTTYPE / _IFINDEX): the
+#: frame's packet type (PACKET_OUTGOING = 4) and the interface it was seen on
+_LDW_ABS, _PACKET_OUTGOING, _PACKET_STATISTICS = 0x20, 4, 6
+_AD_PKTTYPE, _AD_IFINDEX = (-0x1000 + 4) & 0xFFFFFFFF, (-0x1000 + 8) & 0xFFFFFFFF
+
+
+def capture_filter(*, ingress_only: bool = False,
+                   exclude_ifindex: Iterable[int] = ()) -> list[tuple[int, int, int, int]]:
+    """The kernel-side filter of a capture: POWERLINK frames, without the copies it does not
+    keep (each leaving every bridge port it is flooded to, the bridge's own interface).
+
+    In a bridge's namespace one frame is seen once entering the bridge and once leaving each
+    other port: in the cell 3.3 ring slots for every frame kept (206,488 for 63,440 in 8 s), each
+    a wake-up and a Python loop turn, and the ring overflowed when the capture thread shared
+    `eplcell up`'s interpreter (whole cycles missing from the pcap, read as skipped cycles).
+    """
+    prog: list[_Insn] = [(None, _LDH_ABS, 12, None, None),
+                         (None, _JEQ_K, ETHERTYPE_EPL, None, "drop")]
+    if ingress_only:
+        prog += [(None, _LDW_ABS, _AD_PKTTYPE, None, None),
+                 (None, _JEQ_K, _PACKET_OUTGOING, "drop", None)]
+    excluded = sorted(set(exclude_ifindex))
+    if excluded:
+        prog.append((None, _LDW_ABS, _AD_IFINDEX, None, None))
+        prog += [(None, _JEQ_K, i, "drop", None) for i in excluded]
+    return _assemble([*prog, *_EPILOGUE])
+
+
 def _packet_socket(ifname: str | None, rcvbuf: int, *, tap: bool = False,
                    ring: int = 0) -> socket.socket:
     """A non-blocking packet socket with kernel stamps.
@@ -539,6 +567,17 @@ class Captured:
     ifname: str
 
 
+def _ifindexes(names: Iterable[str]) -> list[int]:
+    """The indexes of the named interfaces of this namespace that exist."""
+    out = []
+    for name in names:
+        try:
+            out.append(socket.if_nametoindex(name))
+        except OSError:
+            pass
+    return out
+
+
 class RawCapture(Pollable):
     """Every 0x88AB frame on `ifname` (None: on all interfaces of the namespace), in and out.
 
@@ -559,8 +598,11 @@ class RawCapture(Pollable):
     ) -> None:
         self.dropped_oversize = 0
         self.frames = 0
+        self._ring_stats = (0, 0)
         self._sock = _packet_socket(ifname, rcvbuf, tap=True, ring=rcvbuf)
         try:
+            _attach_filter(self._sock, capture_filter(
+                ingress_only=ingress_only, exclude_ifindex=_ifindexes(exclude)))
             self._ring = RxRing(self._sock, ring_octets(rcvbuf), self)
         except BaseException:
             self._sock.close()
@@ -607,7 +649,23 @@ class RawCapture(Pollable):
         """The next captured frame, or None after `timeout` seconds."""
         return super().recv(timeout)
 
+    def ring_stats(self) -> tuple[int, int]:
+        """Since the capture began: the frames the kernel's filter let into the ring, and those
+        it dropped because the ring was full (PACKET_STATISTICS, which resets when read)."""
+        try:
+            packets, drops = struct.unpack(
+                "II", self._sock.getsockopt(SOL_PACKET, _PACKET_STATISTICS, 8))
+        except OSError:  # closed
+            return self._ring_stats
+        self._ring_stats = (self._ring_stats[0] + packets, self._ring_stats[1] + drops)
+        return self._ring_stats
+
+    def lost(self) -> int:
+        """Frames lost to a full ring since the capture began."""
+        return self.ring_stats()[1]
+
     def close(self) -> None:
+        self.ring_stats()
         self._ring.close()
         self._sock.close()
 

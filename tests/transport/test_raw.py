@@ -226,6 +226,9 @@ def test_segment_capture_sees_each_frame_once_with_its_port(segment):
     ]
     stamps = [s[2] for s in seen]
     assert stamps == sorted(stamps)
+    # and the kernel's filter let only those four into the ring: not the copies leaving the
+    # other ports (each frame is flooded to two), nor the one for the bridge's own interface
+    assert cap.ring_stats() == (4, 0)
 
 
 @pytest.mark.parametrize("segment", [{"nodes": (240, 1, 2, 3)}], indirect=True)
