@@ -145,11 +145,13 @@ PLAIN_UID = 65534
 def as_plain_user(argv: list[str], env: dict[str, str]) -> list[str] | str:
     """``argv`` run as uid 65534 (nobody), no capabilities, or why that cannot be done here.
 
-    The interpreter and this checkout must be readable by that user. Python builds under
-    /root (pyenv, as on the CI machine) are not, because /root is 0700: the command then runs
-    in a private mount namespace (made as root, gone with the process) where /root is a fresh
-    directory that holds only those trees, bind-mounted from the real one. Nothing on the
-    host changes.
+    The interpreter and this checkout must be readable by that user. A directory on the way to
+    them that others cannot enter (/root, 0700, which holds pyenv's Python on the CI machine;
+    the 0700 folder of `mktemp -d` that a clean clone of CI's may sit in) is then covered, in a
+    private mount namespace made as root and gone with the process, by a fresh readable
+    directory that holds only what is needed from it, bind-mounted from the real one: the
+    entry on the way (or every entry, when the closed directory is the checkout itself).
+    Nothing on the host changes.
     """
     for tool in ("unshare", "setpriv", "mount"):
         if shutil.which(tool) is None:
@@ -160,28 +162,50 @@ def as_plain_user(argv: list[str], env: dict[str, str]) -> list[str] | str:
 
     needed = {Path(sys.prefix).resolve(), Path(sysconfig.get_paths()["purelib"]).resolve(),
               ROOT.resolve()}
-    under_root = sorted({Path("/root", p.relative_to("/root").parts[0]) for p in needed
-                         if p.is_relative_to("/root")})
-    blocked = [p for p in needed if not p.is_relative_to("/root")
-               and not _traversable_by_others(p)]
-    if blocked:
-        return f"{blocked[0]} is not readable by a plain user"
+    cover: dict[Path, set[Path]] = {}  # closed directory -> the entries to show in it
+    for p in sorted(needed):
+        closed = _closed_on_the_way(p)
+        if closed is None:
+            continue
+        below = p.relative_to(closed).parts
+        if below and not _traversable_by_others(p, stop=closed / below[0]):
+            return f"{p} is not readable by a plain user"
+        cover.setdefault(closed, set()).update(
+            [closed / below[0]] if below else closed.iterdir())
     env_args = [f"{k}={v}" for k, v in env.items()]
     inner = ["setpriv", "--reuid", str(PLAIN_UID), "--regid", str(PLAIN_UID), "--clear-groups",
              "--inh-caps=-all", "env", *env_args, *argv]
-    if not under_root:
+    if not cover:
         return inner
-    script = ['keep=$(mktemp -d)', 'mount --bind /root "$keep"',
-              'mount -t tmpfs -o mode=755 eplcell-root /root']
-    for p in under_root:
-        script += [f'mkdir -p "{p}"', f'mount --bind "$keep/{p.relative_to("/root")}" "{p}"']
+    # the real directories stay reachable under a tmpfs of the namespace's own (on the host
+    # only the empty mount point remains, one for all runs)
+    keep = "/run/eplcell-cover"
+    script = [f'mkdir -p {keep}', f'mount -t tmpfs -o mode=700 eplcell-keep {keep}']
+    for i, (closed, entries) in enumerate(sorted(cover.items())):
+        script += [f'mkdir {keep}/{i}', f'mount --bind "{closed}" {keep}/{i}',
+                   f'mount -t tmpfs -o mode=755 eplcell-cover "{closed}"']
+        for e in sorted(entries):
+            make = "mkdir -p" if e.is_dir() else "touch"
+            script += [f'{make} "{e}"', f'mount --bind "{keep}/{i}/{e.name}" "{e}"']
     script.append('exec "$@"')
     return ["unshare", "--mount", "--propagation", "private", "sh", "-c", "; ".join(script),
             "sh", *inner]
 
 
-def _traversable_by_others(path: Path) -> bool:
+def _closed_on_the_way(path: Path) -> Path | None:
+    """The outermost directory on the way to ``path`` (itself included) that others cannot
+    enter, or None."""
+    for p in [*reversed(path.parents), path]:
+        if p.exists() and not os.stat(p).st_mode & 0o001:
+            return p
+    return None
+
+
+def _traversable_by_others(path: Path, stop: Path | None = None) -> bool:
+    """Others can enter every directory from ``path`` up to ``stop`` (else up to /)."""
     for p in [path, *path.parents]:
         if p.exists() and not os.stat(p).st_mode & 0o001:
             return False
+        if p == stop:
+            break
     return True
