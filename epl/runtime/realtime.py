@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import os
 from dataclasses import dataclass, field
 
@@ -64,14 +65,32 @@ CN_PRIORITY = 80
 _dma_latency_fd: int | None = None
 
 
+#: <sys/mman.h>
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+
+
 def lock_memory() -> str | None:
-    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is paged out or faulted in
-    later. None when done, else why not."""
+    """No page of the process is paged out (the host's DAMON pageout scheme pages out cold
+    ones) or faulted in after it was first touched. None when done, else why not.
+
+    mlockall(MCL_CURRENT | MCL_ONFAULT), then mlockall(MCL_FUTURE): what is mapped already is
+    locked as it is touched, what is mapped later is filled in and locked when it is mapped.
+    Filled in at once, the mappings made before the call (OpenBLAS's 32 MiB buffer and 8 MiB
+    worker stack, which no node touches, numpy's and zenoh's libraries) held a CN at 200 MiB
+    resident and the six appliances at 2 GiB; with every mapping on fault the nodes skipped
+    cycles twice as often (9 of 9 pairs of `eplcell bench segment`), with only the old ones as
+    often as before (docs/BENCHMARKS.md, "Memory"). Kernels before 4.4 lack MCL_ONFAULT
+    (EINVAL): there, MCL_CURRENT | MCL_FUTURE.
+    """
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
-            return None
-        return os.strerror(ctypes.get_errno())
+        if libc.mlockall(MCL_CURRENT | MCL_ONFAULT) != 0:
+            if ctypes.get_errno() != errno.EINVAL:
+                return os.strerror(ctypes.get_errno())
+            return None if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0 else \
+                os.strerror(ctypes.get_errno())
+        # MCL_FUTURE alone leaves the mappings of the first call as they are
+        return None if libc.mlockall(MCL_FUTURE) == 0 else os.strerror(ctypes.get_errno())
     except OSError as exc:
         return str(exc)
 
