@@ -12,6 +12,7 @@ tests read it; none of them needs the others' code, only this. The files, per ap
   application's figures), ``NAME.latency.npz`` (the panel's and the camera's latency samples
   with their times, saved at the end of a run: the self-score's window);
 - ``topology.json``: where every appliance runs (:class:`eplcell.cell.Topology`);
+- ``cell.pid``: the process whose run it is (RunFolder.begin);
 - ``mn_panel.sock`` (the MN's control socket), ``hmi.token``, ``hmi.sock`` (the HMI's UNIX
   socket), ``faults.log``, ``report.json``.
 """
@@ -38,6 +39,9 @@ RUN_OUTPUTS = ("*.pid", "*.argv.json", "*.down", "*.status.json", "*.app.json",
                "*.latency.npz", "topology.json", "summary.json", "score.npz", "score.json",
                "score.live.json", "report.json", "report.png", "faults.log",
                "faults.active.json", "hmi.sock", "mn_panel.sock")
+
+#: the process whose run the folder holds (`eplcell up`, or the outer one of a sandboxed cell)
+CELL_PID = "cell.pid"
 
 #: the checkout (or site-packages) this eplcell runs from
 CODE_ROOT = Path(__file__).resolve().parents[1]
@@ -147,10 +151,7 @@ class RunFolder:
 
     # -- processes ----------------------------------------------------------------------------
     def read_pid(self, name: str) -> int | None:
-        try:
-            return int(self.file(name, ".pid").read_text())
-        except (OSError, ValueError):
-            return None
+        return _read_int(self.file(name, ".pid"))
 
     def started(self, name: str, argv: list[str], netns: str | None, pid: int,
                 nice: int = 0) -> None:
@@ -186,26 +187,27 @@ class RunFolder:
         return self.down_marker(name).exists()
 
     def begin(self) -> list[str]:
-        """Ready the folder for a new run; the names of what an earlier run left and is gone.
+        """Ready the folder for a new run of this process (``cell.pid``); the names of what an
+        earlier run left there and is gone.
 
         An earlier run's status files would be read as this run's: the operator saw the old
         run's closed safety relay in ``cn_io.app.json``, never acknowledged the new one, and
         the ball never moved (`eplcell compare` into a used folder). Only a cell's run folder
-        (one with ``topology.json``) is cleared; :class:`RunFolderError` while a process an
-        earlier run started there still runs."""
-        if not (self.path / "topology.json").exists():
-            return []
-        for pid_file in sorted(self.path.glob("*.pid")):
-            pid = self.read_pid(pid_file.name[:-len(".pid")])
-            if pid is not None and _started_before(pid, pid_file):
-                raise RunFolderError(
-                    f"{self.path} is in use: {pid_file.stem} of a running cell is pid {pid} "
-                    "(stop that cell, or give --run-dir another folder)")
+        (one with ``topology.json``) is cleared; :class:`RunFolderError` while the process of
+        another run there still runs (appliances a killed run left behind do not count: its
+        namespaces, and what runs in them, go as the new run starts)."""
+        owner = self.path / CELL_PID
+        pid = _read_int(owner)
+        if pid is not None and pid != os.getpid() and _started_before(pid, owner):
+            raise RunFolderError(f"{self.path} is in use by the cell of pid {pid} (stop that "
+                                 "cell, or give --run-dir another folder)")
         gone = []
-        for pattern in RUN_OUTPUTS:
-            for f in self.path.glob(pattern):
-                f.unlink(missing_ok=True)
-                gone.append(f.name)
+        if (self.path / "topology.json").exists():
+            for pattern in RUN_OUTPUTS:
+                for f in self.path.glob(pattern):
+                    f.unlink(missing_ok=True)
+                    gone.append(f.name)
+        owner.write_text(f"{os.getpid()}\n")
         return sorted(gone)
 
     # -- the latest run ----------------------------------------------------------------------
@@ -220,6 +222,13 @@ class RunFolder:
             os.replace(tmp, RUNS_ROOT / "current")
         except OSError:
             pass
+
+
+def _read_int(path: Path) -> int | None:
+    try:
+        return int(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _started_before(pid: int, pid_file: Path) -> bool:
