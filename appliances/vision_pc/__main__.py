@@ -8,6 +8,7 @@ import sys
 import time
 
 import click
+import numpy as np
 
 from appliances.common import bus
 from appliances.common import modbus_map as mm
@@ -16,10 +17,10 @@ from appliances.common.node_cli import endpoints as _endpoints
 
 def _snapshot(vp) -> dict:
     st, ln = vp.stats, vp.link.stats
-    t = sorted(st.proc_ns[-2000:])
+    t = st.proc_ns.values()
     return {"frames": st.frames, "overwritten": st.overwritten, "bad_frames": st.bad_frames,
             "status": st.status, "param_updates": st.param_updates,
-            "proc_ms_p50": t[len(t) // 2] / 1e6 if t else None,
+            "proc_ms_p50": float(np.median(t)) / 1e6 if len(t) else None,
             "algorithm": st.algorithm(),
             "link": {"connected": vp.link.connected, "exchanges": ln.exchanges, "connects": ln.connects,
                      "connect_failures": ln.connect_failures, "drops": ln.drops, "skipped": ln.skipped,

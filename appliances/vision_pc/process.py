@@ -19,6 +19,7 @@ from appliances.common.bus import Key, Message
 from appliances.common.modbus_map import BlobStatus
 from appliances.vision_pc.modbus_client import PanelLink
 from appliances.vision_pc.pipeline import BlobPipeline
+from epl.dll.ring import SampleRing
 
 
 @dataclass
@@ -28,7 +29,9 @@ class VisionStats:
     bad_frames: int = 0  # wrong shape / dtype: counted and dropped
     status: dict[str, int] = field(default_factory=lambda: {s.name: 0 for s in BlobStatus if s})
     param_updates: int = 0
-    proc_ns: list[int] = field(default_factory=list, repr=False)
+    #: the pipeline's time of the newest frames: a ring, so the process's memory stays flat
+    #: (a list of the first 100,000 grew 9 MiB/h for 26 min and then stood still, docs/bench_faults.md)
+    proc_ns: SampleRing = field(default_factory=lambda: SampleRing(2048), repr=False)
     #: the algorithm's own cost (the OpenCV pipeline), apart from zenoh and Modbus: thread CPU
     #: time, and the positions it delivered (frames with a blob)
     algo_cpu_ns: int = 0
@@ -43,13 +46,12 @@ class VisionStats:
 
 
 class VisionProcess:
-    def __init__(self, session: object, link: PanelLink, pipeline: BlobPipeline | None = None,
-                 *, keep_times: int = 100_000) -> None:
+    def __init__(self, session: object, link: PanelLink,
+                 pipeline: BlobPipeline | None = None) -> None:
         self.link = link
         self.pipeline = pipeline or BlobPipeline()
         self.stats = VisionStats()
         self.stop = threading.Event()
-        self._keep = keep_times
         self._pending: Message | None = None
         self._cv = threading.Condition()
         self.sub = bus.BusSubscriber(session, Key.FRAMES, self._on_frame)
@@ -78,8 +80,7 @@ class VisionProcess:
         if res.status == BlobStatus.OK:
             st.delivered += 1
         st.status[res.status.name] += 1
-        if len(st.proc_ns) < self._keep:
-            st.proc_ns.append(res.proc_ns)
+        st.proc_ns.append(res.proc_ns)
         index = int(meta["index"][0]) if len(meta) else st.frames
         params = self.link.exchange(res, index, msg.t_data_ns)
         if params is not None and params != self.pipeline.params:

@@ -67,6 +67,7 @@ def test_vision_pc_process_end_to_end(server: VisionModbusServer, tmp_path) -> N
         assert server.stats.max_clients == 1 and server.stats.exceptions == {}
         snap = json.loads(status.read_text())
         assert snap["frames"] > 40 and snap["status"]["NO_BLOB"] > 0 and snap["param_updates"] >= 1
+        assert 0 < snap["proc_ms_p50"] < 50  # the pipeline's time over the newest frames
     finally:
         proc.terminate()
         out = proc.communicate(timeout=10)[0].decode()
