@@ -9,7 +9,8 @@ import click
 
 
 class OutputFile(click.Path):
-    """A file to write: not a folder, in a folder that exists and can be written."""
+    """A file to write: not a folder; its folder is made if missing (`eplcell compare` gives
+    `up` a report inside the run folder that `up` is about to make) and must be writable."""
 
     name = "file"
 
@@ -19,8 +20,12 @@ class OutputFile(click.Path):
     def convert(self, value, param, ctx):
         path = super().convert(value, param, ctx)
         folder = Path(os.fsdecode(path)).parent
-        if not folder.is_dir():
-            self.fail(f"{folder}: no such folder", param, ctx)
+        if folder.exists() and not folder.is_dir():
+            self.fail(f"{folder}: not a folder", param, ctx)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            self.fail(f"{folder}: cannot make the folder ({exc.strerror or exc})", param, ctx)
         if not os.access(folder, os.W_OK | os.X_OK):
             self.fail(f"{folder}: no permission to write there", param, ctx)
         return path

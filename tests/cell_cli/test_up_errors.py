@@ -82,16 +82,27 @@ def test_up_with_an_unreadable_recording_stops_before_the_cell_starts(tmp_path: 
     ["track", "{rec}", "-o", "{tmp}/pos.csv", "--plot", "{out}.png"],
     ["ldsi", "{rec}", "-o", "{out}.npz"],
 ], ids=["record", "up-report", "up-capture", "track-plot", "ldsi"])
-def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path: Path,
-                                                                  args: list[str]) -> None:
+def test_an_output_where_no_folder_can_be_is_refused_before_the_work(tmp_path: Path,
+                                                                     args: list[str]) -> None:
     """Checked as the command starts: a write that fails at its end loses the recording, the
     run or the capture (`record` lost a recording so, with a traceback)."""
     rec = tmp_path / "rec.csv"
     rec.write_text("t,x,y,p\n1,2,3,1\n")
-    out = tmp_path / "no-such-folder" / "out"
+    (tmp_path / "a-file").write_text("in the way")
+    out = tmp_path / "a-file" / "out"
     argv = [a.format(out=out, rec=rec, tmp=tmp_path) for a in args]
     r = subprocess.run([sys.executable, "-m", "eplcell", *argv], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines()[-1].endswith(f"{out.parent}: no such folder")
+    assert r.stderr.strip().splitlines()[-1].endswith(
+        f"{out.parent}: not a folder"), r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "pos.csv").exists()
+
+
+def test_an_output_folder_that_is_missing_is_made(tmp_path: Path) -> None:
+    """As `eplcell compare` asks of `up`: the report inside a run folder not made yet."""
+    from eplcell.commands.output_file import OutputFile
+
+    out = tmp_path / "run" / "sub" / "report.json"
+    assert OutputFile().convert(str(out), None, None) == str(out)
+    assert out.parent.is_dir() and not out.exists()
