@@ -29,8 +29,8 @@ class VisionStats:
     bad_frames: int = 0  # wrong shape / dtype: counted and dropped
     status: dict[str, int] = field(default_factory=lambda: {s.name: 0 for s in BlobStatus if s})
     param_updates: int = 0
-    #: the pipeline's time of the newest frames: a ring, so the process's memory stays flat
-    #: (a list of the first 100,000 grew 9 MiB/h for 26 min and then stood still, docs/bench_faults.md)
+    #: the pipeline's time of the newest frames: a ring, so the process's memory stays flat (a
+    #: list of the first 100,000 grew 9 MiB/h for 26 min, then stood still; docs/bench_faults.md)
     proc_ns: SampleRing = field(default_factory=lambda: SampleRing(2048), repr=False)
     #: the algorithm's own cost (the OpenCV pipeline), apart from zenoh and Modbus: thread CPU
     #: time, and the positions it delivered (frames with a blob)
