@@ -50,7 +50,16 @@ def parked_rms_mm(run: Path) -> float:
 @pytest.mark.parametrize("source", ["event", "frame"])
 def test_the_robot_follows_the_ball_and_the_report_is_complete(tmp_path: Path,
                                                                source: str) -> None:
-    run, report_path = tmp_path / "run", tmp_path / "report.json"
+    run = tmp_path / "run"
+    if source == "event":
+        # into a folder an earlier run used: its files must not be read as this run's (the
+        # operator took its closed safety relay for this one's, and the ball never moved)
+        run.mkdir()
+        (run / "topology.json").write_text(json.dumps({"transport": "raw"}))
+        (run / "cn_io.app.json").write_text(json.dumps({"relay": {"state": "RUN"}}))
+        report_path = tmp_path / "report.json"
+    else:  # inside the run folder, which `up` has yet to make (as `eplcell compare` asks)
+        report_path = run / "report.json"
     r = subprocess.run([sys.executable, "-m", "eplcell", "up", "--duration", "20",
                         "--source", source, "--speed", "low", "--path", "1", "--seed", "1",
                         "--run-dir", str(run), "--report", str(report_path)],
