@@ -471,7 +471,8 @@ class Tracker:
         if len(pos) or int(raw["t"][-1]) - a[0] < RAW_QUIET_US:  # LDSI sees it: only listen
             _ring_take_near(raw, r._bt, r._bx, r._by, r._st, a[1], a[2], RAW_ROI_PX)
             return pos
-        near = raw[(np.abs(raw["x"] - a[1]) <= RAW_ROI_PX) & (np.abs(raw["y"] - a[2]) <= RAW_ROI_PX)]
+        near = raw[(np.abs(raw["x"] - a[1]) <= RAW_ROI_PX)
+                   & (np.abs(raw["y"] - a[2]) <= RAW_ROI_PX)]
         q = r._positions(near) if near.shape[0] else near[:0]
         if not len(q) or math.hypot(float(q["cx"][-1]) - a[1],
                                     float(q["cy"][-1]) - a[2]) > RAW_REACH_PX:

@@ -260,7 +260,8 @@ def _lose_the_ball(t: Tracker, quiet_raw) -> list[np.ndarray]:
     """10 ms in which LDSI passes the ball's rim (at x = 40.0), then 60 ms in which it passes
     nothing and the unfiltered batches are quiet_raw(t0); returns what the quiet batches gave."""
     for k in range(10):
-        ring = rim(40.0, 60.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False) + k, k * 1000, 40)
+        angles = np.linspace(0, 2 * np.pi, 24, endpoint=False) + k
+        ring = rim(40.0, 60.0, 6.25, angles, k * 1000, 40)
         assert len(t.positions(ring, ring)) == 1
     none = np.zeros(0, dtype=EVENT_DTYPE)
     return [t.positions(none, quiet_raw(k * 1000)) for k in range(10, 70)]
