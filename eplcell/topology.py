@@ -64,6 +64,8 @@ class CellOptions:
     events_from: str | None = None
     #: the camera's tracker at power-up: "fresh" | "paper" | None (its dictionary's default)
     tracker: str | None = None
+    #: how the drive follows: "cyclic" | "profile" | None (the panel's default)
+    motion: str | None = None
     #: boot the panel from this CDC (`eplcell cdc`): its CN list, cycle and each CN's DCF
     cdc: str | None = None
     #: foreign CNs on the segment besides the cell's (`--cns`: N, N=any, N=VENDOR:PRODUCT)
@@ -181,6 +183,8 @@ def argv(s: NodeSettings, opts: CellOptions, run_dir: Path, *, python: str = sys
             a += ["--path", str(opts.path)]
         if opts.speed:
             a += ["--speed", opts.speed]
+        if opts.motion:
+            a += ["--motion", opts.motion]
         # the HMI on a UNIX socket in the run folder, which `eplcell up` forwards to from the
         # host's loopback in every mode; in namespaces on the panel's segment address too (for
         # the segment's hosts). The operator token comes from a file, never argv

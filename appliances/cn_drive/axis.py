@@ -4,8 +4,11 @@ Units are load-side (arm) radians, rad/s and rad/s². The motor turns `gear_rati
 than the arm; its nominal 3000 rpm (paper, II: B&R synchronous motors) is the speed limit.
 
 The cycle, as a drive runs it:
-1. the profile generator moves the set position p_set toward the target with |v| <= v_max and
-   |a| <= a_max (discrete-time braking curve, so it lands on the target without overshoot);
+1. the set position p_set: in profile position the profile generator moves it toward the target
+   with |v| <= v_max and |a| <= a_max (discrete-time braking curve, so it lands on the target
+   without overshoot); in cyclic synchronous position the target IS the set position at the end
+   of the cycle (the MN's set-point generator shapes it), reached by linear interpolation over
+   the cycle, its speed the velocity feed-forward (clipped to v_max);
 2. the position loop (P gain kv, 1/s, on the error at the start of the cycle, plus velocity and
    acceleration feed-forward of the profile) gives a velocity command, clipped to v_max;
 3. the velocity loop + motor follow it as a first-order lag (tau_s) whose acceleration the torque
@@ -28,6 +31,7 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 MODE_POSITION = 0  # track the target through the profile generator and the position loop
 MODE_BRAKE = 1  # velocity ramp to zero at decel_quick_stop, then hold
 MODE_OFF = 2  # no torque: coast on friction
+MODE_CYCLIC = 3  # the target is this cycle's set position (CSP), interpolated over the cycle
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,7 +88,7 @@ class Axis:
 
     __slots__ = ("p", "_vmax", "_amax", "_aqs", "_amot", "_coast", "_kv", "_tau", "_pmin",
                  "_pmax", "p_set", "v_set", "p_act", "v_act", "a_act", "target", "limited",
-                 "_clamped", "_lag_dt", "_lag", "_loop_dt",
+                 "_clamped", "_lag_dt", "_lag", "_loop_dt", "_v_ip",
                  "_ferr_t", "ferr_tripped", "blocked")
 
     def __init__(self, params: AxisParams, position: float = 0.0) -> None:
@@ -104,6 +108,7 @@ class Axis:
         self._clamped = False  # the target sits on a software limit
         self._lag_dt = self._lag = 0.0
         self._loop_dt = params.loop_period_s
+        self._v_ip = 0.0  # MODE_CYCLIC: the set position's speed over this cycle
         self._ferr_t = 0.0  # how long the following error has been outside its window
         self.ferr_tripped = False
         self.blocked = False  # the arm is mechanically blocked (plant fault injection)
@@ -121,6 +126,11 @@ class Axis:
         else:
             self._clamped = False
         self.target = target
+
+    def extrapolate(self, dt: float) -> None:
+        """MODE_CYCLIC without a new set position: the target moves on at the last cycle's
+        interpolation speed for dt seconds (within the software limits)."""
+        self.set_target(self.target + self._v_ip * dt)
 
     def hold(self) -> None:
         """Stop where the set position is now (e.g. after homing)."""
@@ -180,6 +190,13 @@ class Axis:
         loop_period_s runs as several equal loop steps (a 10 ms cycle: 10 steps of 1 ms).
         """
         self.limited = self._clamped
+        reach = False
+        if mode == MODE_CYCLIC:
+            v = (self.target - self.p_set) / dt
+            reach = -self._vmax <= v <= self._vmax
+            if not reach:  # a set position farther than v_max allows: approached at v_max
+                v, self.limited = (self._vmax if v > 0.0 else -self._vmax), True
+            self._v_ip = v
         if dt > self._loop_dt:
             n = math.ceil(dt / self._loop_dt - 1e-9)
             h = dt / n
@@ -187,14 +204,20 @@ class Axis:
                 self._step(h, mode)
         else:
             self._step(dt, mode)
+        if reach:
+            self.p_set = self.target  # the interpolation's end, without the sum's rounding
 
     def _step(self, dt: float, mode: int) -> None:
-        if mode == MODE_POSITION:
+        if mode == MODE_POSITION or mode == MODE_CYCLIC:
             # the loop sees set and actual position at the same instant (start of the cycle) and
-            # feeds forward the profile's velocity for the cycle ahead
+            # feeds forward the set position's velocity for the cycle ahead
             e = self.p_set - self.p_act
             v0 = self.v_set
-            self._profile(dt)
+            if mode == MODE_POSITION:
+                self._profile(dt)
+            else:
+                self.v_set = self._v_ip
+                self.p_set += self._v_ip * dt
             if dt != self._lag_dt:  # the lag factor is recomputed only when the cycle changes
                 self._lag_dt, self._lag = dt, 1.0 - math.exp(-dt / self._tau)
             lag = self._lag

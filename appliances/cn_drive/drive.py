@@ -13,6 +13,12 @@ reading to the home offset 0x607C. The arms power up parked in a known pose (by 
 with the TCP at the table centre), so homing there with home offset = that pose makes bus and
 physical angles agree.
 
+Modes (0x6060): profile position (1), each target a point to move to and stop on, through the
+axis's profile generator; homing (6); cyclic synchronous position (8), each cycle's target the
+set position itself, interpolated over the cycle with its speed fed forward (the MN's set-point
+generator shapes the motion: appliances/mn_panel/motion.py). Statusword bit 12 is the set-point
+acknowledge in PP, "following the target" in CSP and "homing attained" in homing mode.
+
 Commands: `DriveInputs.valid` says whether this cycle's RPDO is fresh (the CN is OPERATIONAL
 and its PReq arrived). Invalid cycles are ignored (last controlword and target kept); after
 `command_timeout_cycles` of them in a row every enabled axis makes a quick stop (abort connection
@@ -31,7 +37,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from appliances.cn_drive.axis import MODE_BRAKE, MODE_OFF, MODE_POSITION, Axis, AxisParams
+from appliances.cn_drive.axis import (MODE_BRAKE, MODE_CYCLIC, MODE_OFF, MODE_POSITION, Axis,
+                                     AxisParams)
 from appliances.common import cia402
 from appliances.common.cia402 import CW, SW, ErrorCode, ModeOfOperation, State
 
@@ -144,6 +151,7 @@ _FAULT_RESET = cia402.Command.FAULT_RESET
 _NRTSO, _SOD, _RTSO, _SO, _OE, _QSA, _FRA, _FAULT_STATE = State
 _MODES = frozenset(int(m) for m in ModeOfOperation)
 _PP, _HOMING = int(ModeOfOperation.PROFILE_POSITION), int(ModeOfOperation.HOMING)
+_CSP = int(ModeOfOperation.CYCLIC_SYNC_POSITION)
 _STO_DROP = frozenset({State.READY_TO_SWITCH_ON, State.SWITCHED_ON, State.OPERATION_ENABLED,
                        State.QUICK_STOP_ACTIVE})
 
@@ -212,17 +220,24 @@ class AxisDrive:
 
         # motion for this cycle
         if state is _OE:
-            if self.mode == _PP:
+            mode = self.mode
+            if mode == _PP or mode == _CSP:
+                # PP: a new target to move to; CSP: this cycle's set position
                 if cmd is not None:
                     ax.set_target(cmd.target - self.enc_offset)
                     self.setpoint_ack = True
+                elif mode == _CSP:
+                    # a missing set position: carried on at the last cycle's speed (until the
+                    # command timeout stops the axis), not held: a set position that stopped
+                    # dead and jumped ahead on the next PReq tripped the following error
+                    ax.extrapolate(dt)
             elif homing_start:
                 self.enc_offset = self.home_offset - ax.p_act
                 self.homed = True
                 ax.hold()
             else:
                 ax.hold()
-            ax.step(dt, MODE_POSITION)
+            ax.step(dt, MODE_CYCLIC if mode == _CSP else MODE_POSITION)
             if ax.check_following_error(dt):
                 self.error_code = int(ErrorCode.FOLLOWING_ERROR)
                 self._drive.counters.following_error_faults += 1

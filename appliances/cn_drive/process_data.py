@@ -8,7 +8,8 @@ parked pose, see drive.py). Stamps are CLOCK_REALTIME ns (UNSIGNED64).
 PReq (MN -> drive, RPDO), 22 octets, in payload order::
 
     0x2000/1 ControlWord1_U16       CiA 402 controlword 0x6040, axis 1
-    0x2000/2 ModesOfOperation1_I8   0x6060: 1 profile position, 6 homing (method 37)
+    0x2000/2 ModesOfOperation1_I8   0x6060: 1 profile position, 6 homing (method 37),
+                                    8 cyclic synchronous position
     0x2000/3 TargetPosition1_I32    0x607A, µrad
     0x2001/1..3                      the same for axis 2 (CiA 402: 0x6840, 0x6860, 0x687A)
     0x2002/1 SensorStamp_U64        time of the sensor data the targets were computed from
@@ -16,7 +17,8 @@ PReq (MN -> drive, RPDO), 22 octets, in payload order::
 PRes (drive -> MN, TPDO), 43 octets::
 
     0x2003/1 StatusWord1_U16        0x6041 (bit 14: STO active, bit 13: following error,
-                                    bit 12: set-point acknowledge / homing attained)
+                                    bit 12: set-point acknowledge / homing attained /
+                                    following the target, by mode)
     0x2003/2 ModesDisplay1_I8       0x6061
     0x2003/3 PositionActual1_I32    0x6064, µrad
     0x2003/4 VelocityActual1_I32    0x606C, µrad/s
@@ -76,7 +78,7 @@ def from_units(units: int) -> float:
 def _axis_cmd(i: int) -> tuple[PdoVar, ...]:
     n, idx = i + 1, CMD_AXIS[i]
     return (PdoVar(idx, 1, f"ControlWord{n}_U16", T.UNSIGNED16, doc="CiA 402 0x6040"),
-            PdoVar(idx, 2, f"ModesOfOperation{n}_I8", T.INTEGER8, 1, doc="0x6060: 1 PP, 6 homing"),
+            PdoVar(idx, 2, f"ModesOfOperation{n}_I8", T.INTEGER8, 1, doc="0x6060: 1 PP, 6 homing, 8 CSP"),
             PdoVar(idx, 3, f"TargetPosition{n}_I32", T.INTEGER32, doc="0x607A, µrad"))
 
 

@@ -68,7 +68,7 @@ class SW(IntFlag):
     REMOTE = 1 << 9
     TARGET_REACHED = 1 << 10
     INTERNAL_LIMIT_ACTIVE = 1 << 11
-    OMS_12 = 1 << 12  # homing: homing attained; profile position: set-point acknowledge
+    OMS_12 = 1 << 12  # homing: homing attained; PP: set-point acknowledge; CSP: following
     OMS_13 = 1 << 13  # homing: homing error; profile position: following error
     MS_14 = 1 << 14  # manufacturer specific; here: STO (safe torque off) active
 
@@ -195,6 +195,7 @@ class ModeOfOperation(IntEnum):
 
     PROFILE_POSITION = 1  # each cycle's target replaces the last (set-point change immediately)
     HOMING = 6
+    CYCLIC_SYNC_POSITION = 8  # each cycle's target is the set position (the MN shapes the motion)
 
 
 class ErrorCode(IntEnum):

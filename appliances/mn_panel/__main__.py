@@ -11,7 +11,7 @@ import click
 
 from appliances.common.node_cli import MnOptions, mn_options
 from appliances.mn_panel.app import PanelApp, PanelConfig
-from appliances.mn_panel.objects import Source
+from appliances.mn_panel.objects import Motion, Source
 from epl.device import MnDevice
 from epl.boot import BootTimes
 from epl.dll.mn import MnConfig
@@ -28,6 +28,10 @@ SPEEDS = {"low": 0, "medium": 1, "high": 2}
               help="valve path 1..3 (0: valves off), 0x2000/4")
 @click.option("--speed", type=click.Choice(list(SPEEDS)), default="medium", show_default=True)
 @click.option("--light/--no-light", default=True, show_default=True)
+@click.option("--motion", type=click.Choice([m.name.lower() for m in Motion]), default="cyclic",
+              show_default=True,
+              help="how the drive follows the targets (0x2000/12): cyclic synchronous position "
+                   "from the panel's set-point generator, or a profile position target each")
 @click.option("--modbus-host", default=None,
               help="Modbus/TCP server address (default: 127.0.0.1 over UDP, the panel's "
                    "segment address with --transport raw); 'off' for none")
@@ -42,7 +46,7 @@ SPEEDS = {"low": 0, "medium": 1, "high": 2}
                    "without it the HMI is view only")
 @click.option("--hmi-socket", type=click.Path(dir_okay=False), default=None,
               help="the HMI on this UNIX socket too (with --hmi-host off: only there)")
-def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hmi_host,
+def main(source, path_, speed, light, motion, modbus_host, modbus_port, pres_spin_us, hmi_host,
          hmi_port, hmi_token_file, hmi_socket, **node) -> None:
     """The Power Panel: MN 240, source select, IK, drive and I/O commands, Modbus server."""
     opts = MnOptions.take(node).with_cell_pres_timeout()
@@ -52,7 +56,8 @@ def main(source, path_, speed, light, modbus_host, modbus_port, pres_spin_us, hm
 
         modbus_host = default_host(netns=opts.kind == "raw")
     cfg = PanelConfig(source=Source[source.upper()], path=path_, speed=SPEEDS[speed],
-                      light=int(light), modbus_host=None if modbus_host == "off" else modbus_host,
+                      light=int(light), motion=Motion[motion.upper()],
+                      modbus_host=None if modbus_host == "off" else modbus_host,
                       modbus_port=modbus_port)
     try:
         app = PanelApp(cfg, opts.cns)

@@ -30,7 +30,7 @@ from appliances.mn_panel.control import PanelLoop
 from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.latency import LatencyRecorder
 from appliances.mn_panel.modbus_server import VisionFix
-from appliances.mn_panel.objects import (COMMAND_NAMES, STATUS_SUB, Source, cmd_key,
+from appliances.mn_panel.objects import (COMMAND_NAMES, STATUS_SUB, Motion, Source, cmd_key,
                                          panel_entries, status_key)
 from appliances.mn_panel.peers import Peer, configure_mirrors, load_peers, mirror_entries
 from epl.device import MnAppHooks, MnDevice
@@ -51,6 +51,7 @@ class PanelConfig:
     path: int = 1  # 0 = valves off
     speed: int = 1  # 0 low, 1 medium, 2 high
     light: int = 1
+    motion: Motion = Motion.CYCLIC  # how the drive follows (0x2000/12)
     geometry: FiveBarGeometry = FiveBarGeometry()
     modbus_host: str | None = "127.0.0.1"  # None: no Modbus server (frame source unavailable)
     modbus_port: int = 5020
@@ -75,7 +76,7 @@ def build_od(peers: Mapping[str, Peer], cfg: PanelConfig, cycle_us: int) -> Obje
     """node_profile("mn") + the CNs' mirror objects + the panel's 0x2000.. objects, mapped."""
     entries = mirror_entries(peers) + panel_entries(cfg.geometry, source=cfg.source,
                                                     path=cfg.path, speed=cfg.speed,
-                                                    light=cfg.light)
+                                                    light=cfg.light, motion=cfg.motion)
     od = node_profile("mn").extended(entries).object_dictionary()
     od.set(0x1006, 0, cycle_us)
     configure_mirrors(od, peers)

@@ -16,8 +16,10 @@ Per cycle, as a precompiled plan (every key looked up by name once, at construct
    good target stays;
 4. both axes' controlwords from the CiA 402 masters (enable sequence, homing, fault reset) and
    their targets (drive bus units, µrad) with SensorStamp_U64 = the stamp of the data the
-   target came from, into the drive's RPDO mirror; until an axis is enabled and homed its
-   target is its actual position, so enabling never jumps;
+   target came from, into the drive's RPDO mirror: with MotionMode_U8 = CYCLIC (the default)
+   the set positions of the panel's generator (motion.py) in cyclic synchronous position mode,
+   with PROFILE each sample's IK as a profile position target; until an axis is enabled, homed
+   and in that mode its target is its actual position, so enabling never jumps;
 5. cn_io: path, speed, light and the reset acknowledgement pulse from 0x2000, its safety state
    and inputs into 0x2002 for the HMI.
 
@@ -29,18 +31,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol
 
-from appliances.cn_drive.process_data import to_units
+from appliances.cn_drive.process_data import UNITS_PER_RAD, to_units
 from appliances.common.geometry import BALL_RADIUS_MM, TABLE_X_MM, TABLE_Y_MM
 from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
-from appliances.mn_panel.drive_master import AxisMaster
+from appliances.mn_panel.drive_master import CSP, PP, AxisMaster
 from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.latency import LatencyRecorder
-from appliances.mn_panel.objects import PanelError, Source, cmd_key, status_key
+from appliances.mn_panel.motion import SetpointGenerator
+from appliances.mn_panel.objects import Motion, PanelError, Source, cmd_key, status_key
 from appliances.mn_panel.peers import Peer
 from epl.clock import now_ns
 from epl.od import ObjectDictionary
 
+#: the set-point generator's step is the time since the previous cycle, within these (s)
+MIN_DT_S, MAX_DT_S = 1e-4, 0.05
+_CYCLE_LEN = (0x1006, 0)  # NMT_CycleLen_U32, µs
 #: cycles the reset acknowledgement stays 1 in cn_io's PReq (a clean edge for its PLC program)
 RESET_PULSE_CYCLES = 20
 #: camera module constants giving the pixel fixed point: pixels per LSB, or LSBs per pixel
@@ -129,13 +135,16 @@ class PanelLoop:
         self.clock = clock
         self.counters = LoopCounters()
         self.axes = (AxisMaster(), AxisMaster())
+        #: the set positions in CSP (MotionMode_U8 = CYCLIC)
+        r = BALL_RADIUS_MM
+        self.motion = SetpointGenerator(kin, bounds=(r, TABLE_X_MM - r, r, TABLE_Y_MM - r))
         self.last_error = PanelError.NONE
         self.last_error_text = ""
         # -- the plan: every key once -------------------------------------------------------
         c = {n: cmd_key(n) for n in ("Source_U8", "ManualX_I32", "ManualY_I32", "Path_U8",
                                       "Speed_U8", "Light_U8", "MaxAgeEvent_U32",
                                       "MaxAgeFrame_U32", "ResetAck_U8", "DriveEnable_U8",
-                                      "FaultReset_U8")}
+                                      "FaultReset_U8", "MotionMode_U8")}
         self.k_cmd = c
         self.k_st = {n: status_key(n) for n in (
             "ActiveSource_U8", "TargetX_I32", "TargetY_I32", "TargetAxis1_I32",
@@ -164,6 +173,7 @@ class PanelLoop:
         self._hold: list[int | None] = [None, None]  # per axis: position held until ready
         self._reset_left = 0
         self._manual_stamp = clock()
+        self._last_step = 0  # clock() of the previous step: the generator's dt
         od.on_write(*c["ManualX_I32"], self._on_manual)
         od.on_write(*c["ManualY_I32"], self._on_manual)
 
@@ -234,6 +244,7 @@ class PanelLoop:
             else:
                 self._good = (to_units(xi), to_units(sigma))
                 self._good_stamp = stamp
+                self.motion.sample(x, y, (xi, sigma))
                 cn.samples_used += 1
                 v[ks["TargetX_I32"]] = _clip_i32(round(x * 1000.0))
                 v[ks["TargetY_I32"]] = _clip_i32(round(y * 1000.0))
@@ -252,23 +263,41 @@ class PanelLoop:
                 if err != PanelError.OUT_OF_WORKSPACE:
                     self.last_error_text = err.name
         v[ks["ActiveSource_U8"]] = src
-        self._drive(v, kc, ks)
+        dt = (now - self._last_step) / 1e9 if self._last_step else 1e-3
+        self._last_step = now
+        self._drive(v, kc, ks, MIN_DT_S if dt < MIN_DT_S else MAX_DT_S if dt > MAX_DT_S else dt)
         if self.io is not None:
             self._io(v, kc, ks)
 
-    def _drive(self, v: dict, kc: dict, ks: dict) -> None:
+    def _drive(self, v: dict, kc: dict, ks: dict, dt: float) -> None:
         kd = self.drv
         enable = bool(v[kc["DriveEnable_U8"]])
         reset = bool(v[kc["FaultReset_U8"]])
         good = self._good
         homed = 0
+        # CSP: this cycle's set positions from the generator; PP: the last good target
+        cyclic = v[kc["MotionMode_U8"]] == Motion.CYCLIC
+        # in PP too: its filter stays current, its axes held
+        setpoint = self.motion.step(dt, v[_CYCLE_LEN] * 1e-6)
+        follow = CSP if cyclic else PP
         for i, ax, cw_k, mode_k, tgt_k, sw_k, disp_k, pos_k, st_k in self._axis_plan:
-            cw, mode = ax.step(v[sw_k], v[disp_k] if disp_k is not None else None, enable, reset)
+            ax.follow = follow
+            display = v[disp_k] if disp_k is not None else None
+            cw, mode = ax.step(v[sw_k], display, enable, reset)
             v[cw_k] = cw
             if mode_k is not None:
                 v[mode_k] = mode
             if ax.ready:
                 homed |= 1 << i
+            if cyclic and ax.following(display):
+                self._hold[i] = None
+                v[tgt_k] = to_units(setpoint[i])
+            elif cyclic:  # the set position waits where the axis is: following starts there
+                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
+                self._hold[i] = None
+                v[tgt_k] = v[pos_k]
+            elif ax.ready:
+                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
                 if good is not None:
                     v[tgt_k] = good[i]
                 else:
@@ -276,6 +305,7 @@ class PanelLoop:
                         self._hold[i] = v[pos_k]
                     v[tgt_k] = self._hold[i]
             else:
+                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
                 self._hold[i] = None
                 v[tgt_k] = v[pos_k]  # follow the axis: enabling never jumps
             st = ax.state
@@ -314,7 +344,9 @@ class PanelLoop:
         """The loop's figures (side thread); ``final``: latency over the whole ring (a run's
         last status), else over the newest samples (LatencyRecorder.stats)."""
         c = self.counters
+        motion = self.values[self.k_cmd["MotionMode_U8"]]
         return {"source": Source(self._source).name if self._source in tuple(Source) else None,
+                "motion": Motion(motion).name if motion in tuple(Motion) else None,
                 "cycles": c.cycles, "samples_used": c.samples_used,
                 "stale_cycles": c.stale_cycles, "no_data_cycles": c.no_data_cycles,
                 "out_of_workspace": c.out_of_workspace, "source_changes": c.source_changes,

@@ -6,7 +6,8 @@ operation, CiA 402 transitions 2, 3, 4), reset a fault (a 0 -> 1 edge of control
 transition 15, then again after a hold-off while the fault persists), and home the axis once
 when it needs it: in OPERATION_ENABLED it selects homing mode (0x6060 = 6) and reads statusword
 bit 12 ("homing attained") under modes display 6; if clear it starts homing (a 0 -> 1 edge of
-bit 4), then returns to profile position mode (1). A drive that kept its homing (the CN was
+bit 4), then selects its follow mode, profile position (1) or cyclic synchronous position (8)
+(`follow`, which the panel may change at any time). A drive that kept its homing (the CN was
 only reset) is not homed twice; a new drive (process restarted) is. The check is repeated each
 time the axis is enabled again.
 
@@ -29,6 +30,7 @@ CW_FAULT_RESET = CONTROLWORD[Command.FAULT_RESET]
 CW_HOMING_START = int(cia402.CW.OMS_4)
 SW_HOMING_ATTAINED = int(cia402.SW.OMS_12)
 PP, HOMING = int(ModeOfOperation.PROFILE_POSITION), int(ModeOfOperation.HOMING)
+CSP = int(ModeOfOperation.CYCLIC_SYNC_POSITION)
 #: cycles between two fault reset edges while the fault stays
 FAULT_RESET_HOLDOFF = 100
 #: cycles after a homing start edge before another one (the PRes shows a command's effect a
@@ -43,11 +45,13 @@ _SOD, _RTSO, _SO, _OE, _QSA, _FAULT = (State.SWITCH_ON_DISABLED, State.READY_TO_
 class AxisMaster:
     """Drives one axis's state machine from the MN. step() once per cycle."""
 
-    __slots__ = ("cw", "mode", "homed", "state", "fault_resets", "_holdoff")
+    __slots__ = ("cw", "mode", "follow", "homed", "state", "fault_resets", "_holdoff")
 
-    def __init__(self) -> None:
+    def __init__(self, follow: int = PP) -> None:
         self.cw = 0
         self.mode = PP
+        #: the mode targets are followed in once homed: PP or CSP
+        self.follow = follow
         self.homed = False
         self.state: State | None = None
         self.fault_resets = 0
@@ -64,6 +68,7 @@ class AxisMaster:
                 cw = CW_SHUTDOWN
             elif self.homed:
                 cw = CW_ENABLE
+                self.mode = self.follow
             elif self.mode != HOMING:
                 self.mode = HOMING  # first ask: does it need homing?
                 cw = CW_ENABLE
@@ -71,7 +76,7 @@ class AxisMaster:
                 cw = CW_ENABLE  # mode change not shown yet
             elif statusword & SW_HOMING_ATTAINED:
                 self.homed = True
-                self.mode = PP
+                self.mode = self.follow
                 cw = CW_ENABLE
             elif not self._holdoff:
                 self._holdoff = HOMING_RETRY_CYCLES
@@ -81,7 +86,7 @@ class AxisMaster:
         else:
             self.homed = False  # check again on the next enable
             if self.mode == HOMING:
-                self.mode = PP
+                self.mode = self.follow
             if st is _FAULT:
                 if fault_reset and not self._holdoff and not self.cw & CW_FAULT_RESET:
                     cw = CW_FAULT_RESET
@@ -106,3 +111,8 @@ class AxisMaster:
     def ready(self) -> bool:
         """Enabled and homed: targets from the panel are followed."""
         return self.state is _OE and self.homed
+
+    def following(self, display: int | None) -> bool:
+        """Ready, and the drive shows the follow mode (a mode change takes it a cycle or two):
+        in CSP a target is a set position, which only a drive in CSP may be given."""
+        return self.state is _OE and self.homed and (display is None or display == self.follow)

@@ -20,7 +20,10 @@ rounding on the bus), times µs, stamps CLOCK_REALTIME ns.
      10 DriveEnable_U8 1: enable sequence    16 SafetyState_U8   from cn_io
      11 FaultReset_U8  1: reset drive faults 17 Inputs_U8        from cn_io
                         automatically        18 DriveHomed_U8    bit n = axis n+1 homed
-                                             19 FaultResets_U32
+     12 MotionMode_U8  0 profile position:   19 FaultResets_U32
+                       a PP target per sample
+                       1 cyclic: CSP set
+                       positions (motion.py)
     0x2001 Panel_Geometry_REC (ro, REAL32 mm)
       1 D 2 L1 3 L2 4 Motor1X 5 Motor1Y 6 SingularMarginDeg
 """
@@ -44,6 +47,13 @@ class Source(IntEnum):
     HOME = 3
 
 
+class Motion(IntEnum):
+    """How the drive follows the targets (MotionMode_U8; CLI --motion)."""
+
+    PROFILE = 0  # each sample a profile position target (0x6060 = 1): braked to a stop on it
+    CYCLIC = 1  # a set position every cycle (0x6060 = 8) from the panel's set-point generator
+
+
 class PanelError(IntEnum):
     """LastError_U8: the latest reason the loop held its target (0: none since start)."""
 
@@ -63,7 +73,7 @@ UM_LIMIT = 10_000_000  # ±10 m: a typo, not a target
 
 
 def command_entry(source: Source = Source.EVENT, path: int = 1, speed: int = 1,
-                  light: int = 1) -> Entry:
+                  light: int = 1, motion: Motion = Motion.CYCLIC) -> Entry:
     return record(COMMAND, "Panel_Command_REC", [
         Var(1, "Source_U8", T.UNSIGNED8, RW, int(source), 0, max(Source)),
         Var(2, "ManualX_I32", T.INTEGER32, RW, 200_000, -UM_LIMIT, UM_LIMIT),
@@ -76,6 +86,7 @@ def command_entry(source: Source = Source.EVENT, path: int = 1, speed: int = 1,
         Var(9, "ResetAck_U8", T.UNSIGNED8, RW, 0, 0, 1),
         Var(10, "DriveEnable_U8", T.UNSIGNED8, RW, 1, 0, 1),
         Var(11, "FaultReset_U8", T.UNSIGNED8, RW, 1, 0, 1),
+        Var(12, "MotionMode_U8", T.UNSIGNED8, RW, int(motion), 0, max(Motion)),
     ])
 
 

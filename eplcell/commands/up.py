@@ -148,6 +148,10 @@ def _default_run_dir() -> str:
                    "N=VENDOR:PRODUCT; each gets a host (namespace) of its own, see docs/interop.md")
 @click.option("--tracker", type=click.Choice(["fresh", "paper"]), default=None,
               help="the camera CN's tracker at power-up (Tracker_Mode_U8) [default: fresh]")
+@click.option("--motion", type=click.Choice(["cyclic", "profile"]), default=None,
+              help="how the drive follows the targets (the panel's 0x2000/12): cyclic synchronous "
+                   "position from the panel's set-point generator, or a profile position target "
+                   "per sample [default: cyclic]")
 @click.option("--events-from", "events_from", type=click.Path(exists=True, dir_okay=False),
               default=None, help="the camera CN's events come from this recording (AEDAT 4 / "
                                  "3.1 / 2.0, .npz ...), replayed by the plant in real time")
@@ -155,7 +159,7 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
             run_dir: str | None, rt: bool | None, quiet: bool, appliances: str, source: str | None,
             path_: int | None, speed: str | None, seed: int | None,
             report_path: str | None, cdc: str | None, foreign_cns: str, tracker: str | None,
-            events_from: str | None) -> None:
+            motion: str | None, events_from: str | None) -> None:
     """Start the cell: each appliance its own process, POWERLINK between MN 240 and CNs 1-3."""
     names = parse_appliances(appliances)
     if sandbox.inside():
@@ -220,7 +224,8 @@ def command(transport: str, duration: float | None, cycle_us: int | None, captur
                    "the simulated ball, not the recorded object)", err=True)
     opts = CellOptions(cycle_us=cycle_us, rt=rt, seed=seed, source=source, path=path_,
                        speed=speed, cdc=os.path.abspath(cdc) if cdc else None,
-                       foreign_cns=foreign_cns, events_from=events_from, tracker=tracker)
+                       foreign_cns=foreign_cns, events_from=events_from, tracker=tracker,
+                       motion=motion)
     if capture and transport != "raw":
         raise click.UsageError("--capture records the raw segment (root); over UDP use "
                                "tshark -i lo -f 'udp port 3819' -w FILE.pcap")

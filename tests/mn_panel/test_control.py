@@ -16,17 +16,20 @@ from appliances.mn_panel.control import RESET_PULSE_CYCLES, camera_px_per_unit, 
 from appliances.mn_panel.kinematics import Kinematics
 from appliances.mn_panel.modbus_server import VisionFix
 from appliances.common.modbus_map import BlobStatus
-from appliances.mn_panel.objects import PanelError, Source, cmd_key, status_key
+from appliances.mn_panel.objects import Motion, PanelError, Source, cmd_key, status_key
 from epl.pdo import TxPdo
 from tests.mn_panel.conftest import DriveBehindMirror, run
 
 KIN = Kinematics()
 
 
-def ready(panel, clock) -> tuple:
-    """The loop with the real drive model enabled and homed behind the mirror."""
+def ready(panel, clock, motion: Motion = Motion.PROFILE, **drive) -> tuple:
+    """The loop with the real drive model enabled and homed behind the mirror; in profile
+    position the drive's target is each sample's IK, what the selection tests look at (the
+    set-point generator of cyclic mode has tests of its own, below and in test_motion.py)."""
     loop, od, peers = panel
-    drive = DriveBehindMirror(loop)
+    od.set(*cmd_key("MotionMode_U8"), int(motion))
+    drive = DriveBehindMirror(loop, **drive)
     run(loop, drive, clock, 30)
     assert all(a.ready for a in loop.axes), [a.state for a in loop.axes]
     return loop, od, peers, drive
@@ -96,6 +99,7 @@ def test_an_estimate_far_off_the_table_is_left_for_the_workspace_check() -> None
 @given(x=st.floats(0.0, 400.0), y=st.floats(0.0, 300.0))
 def test_targets_forward_kinematics_back_to_the_ball_within_1um(panel, clock, x, y) -> None:
     loop, od, peers = panel
+    od.set(*cmd_key("MotionMode_U8"), int(Motion.PROFILE))  # the target: each sample's IK
     loop.axes[0].homed = loop.axes[1].homed = True  # as if enabled and homed
     for i, k in ((0, "sw1"), (1, "sw2")):
         loop.values[loop.drv[k]] = 0x0027  # OPERATION_ENABLED
@@ -273,3 +277,78 @@ def test_drive_fault_is_reset_and_the_axis_enabled_again(panel, clock) -> None:
     assert drive.drive.axes[0].state is State.OPERATION_ENABLED and loop.axes[0].ready
     ts = [e.transition for e in drive.drive.events if e.axis == 0]
     assert 15 in ts  # the fault reset transition
+
+
+def _rolling_ball_error(panel, clock, motion: Motion) -> tuple[float, int]:
+    """The arm's TCP against a ball rolling at 300 mm/s across the table, with the real drive
+    model behind the mirror: (worst error in mm once under way, the drive's modes display)."""
+    loop, od, peers, drive = ready(panel, clock, motion)
+    x0, y0, speed = 120.0, 170.0, 300.0
+    worst = 0.0
+    for n in range(600):
+        x = x0 + speed * n * 1e-3
+        u, v = EVENT_CAMERA.table_to_pixel(x, y0, BALL_RADIUS_MM)
+        raw = put_ball(loop, peers, clock, float(u), float(v), age_ns=0)
+        run(loop, drive, clock, 1)
+        if n >= 300:
+            s = camera_px_per_unit(peers["cn_camera"])
+            bx, by = (float(a) for a in EVENT_CAMERA.pixel_to_table(raw[0] * s, raw[1] * s,
+                                                                    BALL_RADIUS_MM))
+            fx, fy = KIN.forward(*(a.axis.p_act for a in drive.drive.axes))
+            worst = max(worst, math.hypot(fx - bx, fy - by))
+    return worst, loop.values[loop.drv["display1"]]
+
+
+def test_cyclic_motion_keeps_the_arm_on_a_rolling_ball_profile_position_behind_it(
+        clock) -> None:
+    """MotionMode_U8 = CYCLIC (the default): after homing the drive runs in cyclic synchronous
+    position and the arm stays on the ball; in profile position every target is braked for,
+    and the arm trails the ball by the braking distance."""
+    from tests.mn_panel.conftest import make_panel
+
+    cyclic, mode_c = _rolling_ball_error(make_panel(clock), clock, Motion.CYCLIC)
+    profile, mode_p = _rolling_ball_error(make_panel(clock), clock, Motion.PROFILE)
+    assert (mode_c, mode_p) == (8, 1)
+    assert cyclic < 1.5, cyclic  # the pixel fixed point and the loop's own lag
+    assert profile > 2 * cyclic, (profile, cyclic)
+
+
+def test_switching_the_motion_mode_while_running_never_jumps(panel, clock) -> None:
+    loop, od, peers, drive = ready(panel, clock, Motion.CYCLIC)
+    u, v = EVENT_CAMERA.table_to_pixel(250.0, 120.0, BALL_RADIUS_MM)
+    put_ball(loop, peers, clock, float(u), float(v))
+    run(loop, drive, clock, 400)  # there, at rest
+    for motion in (Motion.PROFILE, Motion.CYCLIC, Motion.PROFILE, Motion.CYCLIC):
+        od.set(*cmd_key("MotionMode_U8"), int(motion))
+        for _ in range(20):
+            run(loop, drive, clock, 1)
+            for i in (1, 2):  # every target within 0.1 mrad of where the axis is
+                assert abs(loop.values[loop.drv[f"target{i}"]]
+                           - loop.values[loop.drv[f"pos{i}"]]) < 100
+        assert loop.values[loop.drv["display1"]] == (8 if motion is Motion.CYCLIC else 1)
+
+
+def test_stalls_of_the_mn_do_not_trip_the_drive_in_cyclic_mode(panel, clock) -> None:
+    """The MN stalls for 6 cycles now and then (no PReq: the drive carries its set positions
+    on), while the ball rolls and bounces; the set position after each stall continues the
+    motion instead of jumping by the stall's travel (which tripped the following error)."""
+    from appliances.cn_drive.drive import DriveConfig
+
+    loop, od, peers, drive = ready(panel, clock, Motion.CYCLIC,
+                                   config=DriveConfig(command_timeout_cycles=10))
+    x, y, vx, vy = 100.0, 150.0, 600.0, 350.0
+    for n in range(3000):
+        x, y = x + vx * 1e-3, y + vy * 1e-3
+        vx = -0.6 * vx if not 40.0 < x < 360.0 else vx
+        vy = -0.6 * vy if not 40.0 < y < 260.0 else vy
+        u, v = EVENT_CAMERA.table_to_pixel(x, y, BALL_RADIUS_MM)
+        put_ball(loop, peers, clock, float(u), float(v), age_ns=0)
+        clock.t += 1_000_000
+        if n % 300 < 6:  # stalled: no panel step, no PReq
+            drive.step(valid=False)
+        else:
+            loop.step()
+            drive.step()
+    c = drive.drive.counters
+    assert c.following_error_faults == 0 and c.command_timeouts == 0
+    assert all(a.state is State.OPERATION_ENABLED for a in drive.drive.axes)

@@ -304,3 +304,48 @@ def test_bus_units() -> None:
     assert to_units(1.0) == 1_000_000 and from_units(-2_500_000) == -2.5
     assert to_units(1e9) == 0x7FFF_FFFF and to_units(-1e9) == -0x8000_0000
     assert from_units(to_units(math.pi)) == pytest.approx(math.pi, abs=1e-6)
+
+
+CSP = int(ModeOfOperation.CYCLIC_SYNC_POSITION)
+
+
+def test_cyclic_synchronous_position_takes_each_target_as_the_set_position() -> None:
+    """CSP (0x6060 = 8): the set position lands on every cycle's target, with its speed fed
+    forward, so the arm follows a moving target with no lag beyond the loop's; a missing PReq
+    carries the set position on at its speed."""
+    c = Cell()
+    c.enable()
+    c.home()
+    start = c.positions()
+    speed = 2.0  # rad/s: the arm's speed for a ball at ~0.3 m/s
+    for n in range(1, 301):
+        t = (start[0] + speed * n * DT, start[1] - speed * n * DT)
+        out = c.step(0x0F, mode=CSP, target=t)
+        ax = c.drive.axes[0].axis
+        assert ax.p_set == t[0]  # exactly the target, at the end of each cycle
+    assert out.axes[0].mode_display == CSP
+    assert out.axes[0].statusword & SW.OMS_12  # following the target
+    # after the ramp-in the actual position is within 0.1 mrad of the set position
+    assert abs(out.axes[0].following_error) < 1e-4 and abs(out.axes[1].following_error) < 1e-4
+    assert c.drive.axes[0].axis.v_set == pytest.approx(speed)
+    # missing PReqs (a host stall): the set position carries on at its speed, and the next
+    # set position continues the ramp without a following error
+    p_set = c.drive.axes[0].axis.p_set
+    for k in range(1, c.drive.config.command_timeout_cycles):  # short of the quick stop
+        c.step(0x0F, mode=CSP, target=(0.0, 0.0), valid=False)
+        assert c.drive.axes[0].axis.p_set == pytest.approx(p_set + speed * k * DT)
+    for n in range(300 + c.drive.config.command_timeout_cycles, 400):
+        out = c.step(0x0F, mode=CSP, target=(start[0] + speed * n * DT, start[1] - speed * n * DT))
+    assert abs(out.axes[0].following_error) < 1e-4
+    assert c.drive.counters.following_error_faults == 0
+
+
+def test_cyclic_target_beyond_the_speed_limit_is_approached_at_v_max() -> None:
+    c = Cell()
+    c.enable()
+    c.home()
+    p0 = c.positions()[0]
+    c.step(0x0F, mode=CSP, target=(p0 + 1.0, c.positions()[1]))  # 1 rad in one 1 ms cycle
+    ax = c.drive.axes[0].axis
+    assert ax.p_set == pytest.approx(p0 + ax.p.v_max * DT)
+    assert c.out.axes[0].statusword & SW.INTERNAL_LIMIT_ACTIVE

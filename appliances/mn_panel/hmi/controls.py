@@ -4,7 +4,8 @@ Each change is one named knob with its value; it goes where the cell keeps it, t
 panel's API for changes (PanelApp.set_command, set_ldsi_preset, set_vision_parameters):
 
 * ``source`` (event/frame/manual/home), ``manual_x`` / ``manual_y`` (mm), ``path`` (0..3),
-  ``speed`` (0..2 or low/medium/high), ``light`` (0/1), ``reset_ack`` (1): the panel's own
+  ``speed`` (0..2 or low/medium/high), ``light`` (0/1), ``reset_ack`` (1), ``motion``
+  (cyclic/profile: how the drive follows, docs/DESIGN.md "Motion"): the panel's own
   command record 0x2000 (the control loop reads it every cycle; the limits of the dictionary
   refuse a bad value, as for an SDO write);
 * ``ldsi_preset`` (0..2 or low/medium/high): LDSI_Preset_U8 on the camera CN, by SDO through
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from appliances.mn_panel.app import NotStarted, PanelApp
-from appliances.mn_panel.objects import Source
+from appliances.mn_panel.objects import Motion, Source
 from epl.sdo.errors import SdoAbortError
 
 log = logging.getLogger("mn_panel.hmi")
@@ -101,6 +102,14 @@ class Controls:
                                   + ", ".join(s.name.lower() for s in Source)) from None
             self._od("Source_U8", int(src))
             return src.name.lower()
+        if name == "motion":
+            try:
+                m = Motion[str(value).upper()] if isinstance(value, str) else Motion(value)
+            except (KeyError, ValueError):
+                raise ChangeError(f"motion: {value!r}; one of "
+                                  + ", ".join(m.name.lower() for m in Motion)) from None
+            self._od("MotionMode_U8", int(m))
+            return m.name.lower()
         if name in ("manual_x", "manual_y"):
             um = _mm(value, name)
             self._od("ManualX_I32" if name == "manual_x" else "ManualY_I32", um)
@@ -137,7 +146,7 @@ class Controls:
             except ValueError as exc:
                 raise ChangeError(str(exc)) from None
         raise ChangeError(f"unknown setting {name!r}; known: source, manual_x, manual_y, path, "
-                          "speed, light, reset_ack, ldsi_preset, vision")
+                          "speed, light, reset_ack, motion, ldsi_preset, vision")
 
     def apply(self, changes: dict[str, Any], who: str) -> dict[str, Any]:
         """Apply each change in order; stops at the first refusal (ChangeError, logged)."""

@@ -17,7 +17,7 @@ import numpy as np
 
 from appliances.cn_io.process_data import RelayState
 from appliances.common.geometry import TABLE_X_MM, TABLE_Y_MM, VALVES
-from appliances.mn_panel.objects import PanelError, Source
+from appliances.mn_panel.objects import Motion, PanelError, Source
 from epl.dll.ring import order_stats
 
 if TYPE_CHECKING:
@@ -118,7 +118,8 @@ class StateBuilder:
             "source": _enum_name(Source, c["Source_U8"]).lower(),
             "manual": [c["ManualX_I32"] / 1000, c["ManualY_I32"] / 1000],
             "path": c["Path_U8"], "speed": c["Speed_U8"], "light": c["Light_U8"],
-            "drive_enable": c["DriveEnable_U8"]}
+            "drive_enable": c["DriveEnable_U8"],
+            "motion": _enum_name(Motion, c["MotionMode_U8"]).lower()}
         out["loop"] = {"cycles": lf["cycles"], "samples_used": s["SamplesUsed_U32"],
                        "out_of_workspace": s["OutOfWorkspace_U32"],
                        "stale_cycles": s["StaleCycles_U32"],

@@ -93,6 +93,7 @@ function render(s) {
                  ["drive states", lp.drive_states.join(", ") + ` (homed ${lp.homed})`]]);
   // controls follow the cell (unless the operator is editing one)
   setSelect("source", s.command.source); setSelect("path", s.command.path); setSelect("speed", s.command.speed);
+  setSelect("motion", s.command.motion);
   if (document.activeElement !== $("light")) $("light").checked = !!s.command.light;
   if (s.camera && s.camera.ldsi_preset !== null && s.camera.ldsi_preset !== undefined) setSelect("ldsi", s.camera.ldsi_preset);
   if (s.vision) renderVision(s.vision);
@@ -126,7 +127,7 @@ async function send(changes) {
   } catch (e) { msg.className = "msg err"; msg.textContent = "error: " + e; return 0; }
 }
 
-for (const [id, name, conv] of [["source", "source", String], ["path", "path", Number], ["speed", "speed", Number], ["ldsi", "ldsi_preset", Number]]) {
+for (const [id, name, conv] of [["source", "source", String], ["path", "path", Number], ["speed", "speed", Number], ["motion", "motion", String], ["ldsi", "ldsi_preset", Number]]) {
   $(id).addEventListener("focus", () => editing.add(id));
   $(id).addEventListener("blur", () => editing.delete(id));
   $(id).addEventListener("change", async () => {
