@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from appliances.common.braking import braking_speed
+
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 #: control modes of Axis.step
@@ -88,7 +90,7 @@ class Axis:
 
     __slots__ = ("p", "_vmax", "_amax", "_aqs", "_amot", "_coast", "_kv", "_tau", "_pmin",
                  "_pmax", "p_set", "v_set", "p_act", "v_act", "a_act", "target", "limited",
-                 "_clamped", "_lag_dt", "_lag", "_loop_dt", "_v_ip",
+                 "_clamped", "_lag_dt", "_lag", "_loop_dt", "_v_ip", "_prev_target", "_cyc",
                  "_ferr_t", "ferr_tripped", "blocked")
 
     def __init__(self, params: AxisParams, position: float = 0.0) -> None:
@@ -109,6 +111,8 @@ class Axis:
         self._lag_dt = self._lag = 0.0
         self._loop_dt = params.loop_period_s
         self._v_ip = 0.0  # MODE_CYCLIC: the set position's speed over this cycle
+        self._prev_target = position  # MODE_CYCLIC: the last cycle's target
+        self._cyc = False  # the last step was MODE_CYCLIC (its target a set position)
         self._ferr_t = 0.0  # how long the following error has been outside its window
         self.ferr_tripped = False
         self.blocked = False  # the arm is mechanically blocked (plant fault injection)
@@ -127,6 +131,35 @@ class Axis:
             self._clamped = False
         self.target = target
 
+    def _cyclic_speed(self, dt: float) -> bool:
+        """MODE_CYCLIC: the set position's speed over this cycle (``_v_ip``); True when it
+        lands on the target. It does whenever the motor can follow (within v_max, the speed
+        change within a_motor): the MN's generator shapes its set positions so. A set position
+        it cannot follow (after a stall of the drive or the MN the next one may lie tens of mrad
+        ahead: taken in one cycle it tripped the following error) is approached as a moving
+        target, the braking curve at a_max on top of the targets' own speed."""
+        target, p_set, v_set = self.target, self.p_set, self.v_set
+        u = (target - self._prev_target) / dt if self._cyc else 0.0
+        self._prev_target = target
+        self._cyc = True
+        v = (target - p_set) / dt
+        dv_mot = self._amot * dt
+        # landing is followable: within v_max, a speed change the motor can make, and at the
+        # targets' own speed (landing fast on a target that stays would overshoot it next)
+        if (-self._vmax <= v <= self._vmax and -dv_mot <= v - v_set <= dv_mot
+                and -dv_mot <= v - u <= dv_mot):
+            self._v_ip = v
+            return True
+        e = target - u * dt - p_set
+        rel = braking_speed(-e if e < 0.0 else e, self._amax, dt)
+        v = u + rel if e >= 0.0 else u - rel
+        dv_max = self._amax * dt
+        v = v_set + dv_max if v > v_set + dv_max else v_set - dv_max if v < v_set - dv_max else v
+        v = self._vmax if v > self._vmax else -self._vmax if v < -self._vmax else v
+        self._v_ip = v
+        self.limited = True
+        return False
+
     def extrapolate(self, dt: float) -> None:
         """MODE_CYCLIC without a new set position: the target moves on at the last cycle's
         interpolation speed for dt seconds (within the software limits)."""
@@ -143,15 +176,9 @@ class Axis:
         dv_max = amax * dt
         if e == 0.0 and v == 0.0:
             return
-        ae = -e if e < 0.0 else e
-        # largest speed from which braking at amax, one step of dt at a time, stops on target:
-        # k steps cover amax·dt²·k(k+1)/2, solved for a fractional k
-        k = (math.sqrt(1.0 + 8.0 * ae / (dv_max * dt)) - 1.0) * 0.5
-        vdes = dv_max * k
+        vdes = braking_speed(-e if e < 0.0 else e, amax, dt)
         if vdes > vmax:
             vdes = vmax
-        if ae <= vdes * dt:  # the target is within one step: land on it
-            vdes = ae / dt
         if e < 0.0:
             vdes = -vdes
         dv = vdes - v
@@ -192,11 +219,9 @@ class Axis:
         self.limited = self._clamped
         reach = False
         if mode == MODE_CYCLIC:
-            v = (self.target - self.p_set) / dt
-            reach = -self._vmax <= v <= self._vmax
-            if not reach:  # a set position farther than v_max allows: approached at v_max
-                v, self.limited = (self._vmax if v > 0.0 else -self._vmax), True
-            self._v_ip = v
+            reach = self._cyclic_speed(dt)
+        else:
+            self._cyc = False
         if dt > self._loop_dt:
             n = math.ceil(dt / self._loop_dt - 1e-9)
             h = dt / n

@@ -3,42 +3,50 @@
 Why it exists: in profile position mode (PP, 0x6060 = 1) every new target starts a profile that
 brakes to a stop on it, so an arm following a ball that rolls at u rad/s stays behind it by the
 braking distance u²/(2·a_max), and after a bounce it first brakes for the old target. On the
-cell's recordings that lag was 8–10 mm of the moving ball's 11–13 mm p95 tracking error (a
+cell's recordings that lag was 8–12 mm of the moving ball's 11–15 mm p95 tracking error (a
 perfect follower of the same estimates: 2.9–3.1 mm; docs/DESIGN.md, "Motion"). A motion
 controller that follows a moving object sends the drive a set position every cycle instead, from
-a generator that knows the object's speed; that is what this module does for both axes.
+a generator that knows the object's speed; this module is that generator, for both axes.
 
 Per new sample (the ball's table position from either vision path, and its joint angles from the
 IK the loop has already solved): an alpha-beta filter on the position in table mm (position and
-velocity), restarted when a sample lies more than ``gate_mm`` from where the filter expected it
-(a jump: another source, the tracker on something else) or when the samples stopped for longer
-than ``hold_s``. (A bounce is no jump at a sample a millisecond: each sample lands a little off
-the prediction; a detector of the residuals' running mean was tried and gained nothing, the
-arm's acceleration, not the filter, bounds the error there.) Its gains are the
-steady ones for the time T since the previous sample (Kalata's tracking index λ = r·T², r =
-``maneuver``: the ball's unmodelled acceleration over the estimates' scatter), so one setting
-serves the event path (a sample a cycle: α ≈ 0.2) and the frame path (one per 15.6 ms: α ≈
-0.9); after a restart the least-squares start, 2(2k−1)/(k(k+1)) and 6/(k(k+1)) for the k-th
-sample, while it is the larger. Its position is the target; its velocity, through the IK's finite difference, the
-joints' target speed. Between samples the target moves on at that velocity for at most
-``hold_s``, never beyond where a ball's centre can be (a wall stops it: carried on through a
-bounce it would lead the arm past the wall while the ball comes back); then the velocity is
-dropped and the target is the last sample itself, so a ball at rest is held where its last
-estimate put it, as in PP.
+velocity). Its gains are the steady ones for the time T since the previous sample (Kalata's
+tracking index λ = r·T², r = ``maneuver``: the ball's unmodelled acceleration over the
+estimates' scatter), so one setting serves the event path (a sample a cycle: α ≈ 0.13) and the
+frame path (one per 15.6 ms: α ≈ 0.88); after a (re)start the least-squares start,
+2(2k−1)/(k(k+1)) and 6/(k(k+1)) for the k-th sample, while it is the larger. It restarts when
+a sample lies more than ``gate_mm`` from where the filter expected it (a jump: another source,
+the tracker on something else) or after ``hold_s`` without samples. (A bounce is no jump at a
+sample a millisecond: each sample lands a little off the prediction; a detector of the
+residuals' running mean was tried and gained nothing: there the arm's acceleration, not the
+filter, bounds the error.) Its speed is used once the track has ``track_samples`` samples (the
+first differences of estimates a millisecond apart are their scatter, metres per second of
+"speed") and is clipped to ``ball_max_mm_s``.
+
+The target: the filter's position, its speed through the IK's finite difference the joints'
+target speed. Between samples it moves on at that speed for at most ``hold_s``, never beyond
+where a ball's centre can be (``bounds``: a wall stops it). Without a sample for longer, for a
+young track, or below ``still_mm_s`` (a ball about to rest gives few, scattered estimates) the
+target is the last sample itself, at rest: a ball at rest is held where its last estimate put
+it, as in PP.
 
 Per cycle and axis: the set position moves at the target's speed plus the speed from which
-braking at ``a_max`` stops on the target (the braking curve of appliances/cn_drive/axis.py,
-taken relative to the moving target, so a target at constant speed is followed without lag),
-within ``v_max``, its speed changing by at most ``a_max`` per second.
+braking at ``a_max`` stops on the target (the drive's own braking curve,
+appliances/common/braking.py, taken relative to the moving target, so a target at constant speed is followed without lag),
+within ``v_max``, its speed changing by at most ``a_max`` per second; toward a wall the target
+meets within ``wall_s`` no faster than the axis can stop at it (the ball turns back at the
+wall; an arm arriving at the ball's speed overshot it by 10–20 mm). Nothing is predicted beyond
+the samples: the arm aims where the latest estimate says the ball is.
 
-Cost: a few float operations per cycle, two IKs per new sample and per cycle without one
-(~5 µs each).
+Cost: a few float operations per cycle; two IKs per new sample and per cycle without one, one
+more near a wall (~5 µs each).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+from appliances.common.braking import braking_speed
 from appliances.mn_panel.kinematics import Kinematics
 
 
@@ -63,12 +71,18 @@ class MotionParams:
     still_mm_s: float = 30.0
     #: a wall the target meets within this time (s) caps the axes' speed toward it
     wall_s: float = 0.1
+    #: samples a (re)started track needs before its speed is used: the first differences of
+    #: estimates a millisecond apart are their scatter over a millisecond (m/s of "speed";
+    #: such a speed carried the arm 40 mm off a ball at rest in a corner)
+    track_samples: int = 5
+    #: no ball on this table rolls faster (mm/s): a filter speed beyond is clipped to it
+    ball_max_mm_s: float = 1500.0
     #: step of the IK's finite difference for the joints' speed (s)
     diff_s: float = 0.001
 
     def __post_init__(self) -> None:
         for name in ("a_max", "v_max", "maneuver", "gate_mm", "hold_s", "still_mm_s", "wall_s",
-                     "diff_s"):
+                     "track_samples", "ball_max_mm_s", "diff_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
@@ -132,6 +146,10 @@ class SetpointGenerator:
             if since > 0.0:  # (two samples within one step: the position only)
                 self.vx += beta * rx / since
                 self.vy += beta * ry / since
+                sp = math.hypot(self.vx, self.vy)
+                if sp > p.ball_max_mm_s:
+                    self.vx *= p.ball_max_mm_s / sp
+                    self.vy *= p.ball_max_mm_s / sp
         self._k = k
         self._since = 0.0
         self._raw = joints
@@ -204,8 +222,10 @@ class SetpointGenerator:
             dt = cycle
         x, y, vx, vy = self.x, self.y, self.vx, self.vy
         wall = None
-        if since > p.hold_s or vx * vx + vy * vy < p.still_mm_s * p.still_mm_s:
-            # no recent sample, or a ball about to rest: the sample itself, as in PP
+        if (since > p.hold_s or self._k < p.track_samples
+                or vx * vx + vy * vy < p.still_mm_s * p.still_mm_s):
+            # no recent sample, a track too young for a speed, or a ball about to rest: the
+            # sample itself, as in PP
             (t0, t1), u0, u1 = self._raw, 0.0, 0.0
         else:
             # where the target is at the end of this step: the sample carried on at its speed
@@ -220,13 +240,6 @@ class SetpointGenerator:
         return (self._axis(0, t0, u0, dt, None if wall is None else wall[0]),
                 self._axis(1, t1, u1, dt, None if wall is None else wall[1]))
 
-    def _braking(self, gap: float, dt: float) -> float:
-        """The speed from which braking at a_max, one step of dt at a time, stops within `gap`
-        (appliances/cn_drive/axis.py, Axis._profile); the gap itself over a step when less."""
-        dv_max = self.p.a_max * dt
-        v = dv_max * (math.sqrt(1.0 + 8.0 * gap / (dv_max * dt)) - 1.0) * 0.5
-        return gap / dt if gap <= v * dt else v
-
     def _axis(self, i: int, target: float, speed: float, dt: float, wall: float | None) -> float:
         """One axis one step toward `target` (where it is at the end of the step), moving at
         `speed`: the gap is taken against the target at the step's start, so the speed term
@@ -236,15 +249,15 @@ class SetpointGenerator:
         p = self.p
         pos, v = self.pos[i], self.vel[i]
         e = target - speed * dt - pos
-        rel = self._braking(-e if e < 0.0 else e, dt)
+        rel = braking_speed(-e if e < 0.0 else e, p.a_max, dt)
         want = speed + (rel if e >= 0.0 else -rel)
         if wall is not None:
             w = wall - pos
             if w > 0.0 and want > 0.0:
-                cap = self._braking(w, dt)
+                cap = braking_speed(w, p.a_max, dt)
                 want = cap if want > cap else want
             elif w < 0.0 and want < 0.0:
-                cap = self._braking(-w, dt)
+                cap = braking_speed(-w, p.a_max, dt)
                 want = -cap if want < -cap else want
         if want > p.v_max:
             want = p.v_max

@@ -328,10 +328,13 @@ def test_switching_the_motion_mode_while_running_never_jumps(panel, clock) -> No
         assert loop.values[loop.drv["display1"]] == (8 if motion is Motion.CYCLIC else 1)
 
 
-def test_stalls_of_the_mn_do_not_trip_the_drive_in_cyclic_mode(panel, clock) -> None:
-    """The MN stalls for 6 cycles now and then (no PReq: the drive carries its set positions
-    on), while the ball rolls and bounces; the set position after each stall continues the
-    motion instead of jumping by the stall's travel (which tripped the following error)."""
+@pytest.mark.parametrize("who", ["mn", "drive", "jitter"])
+def test_stalls_and_jitter_do_not_trip_the_drive_in_cyclic_mode(panel, clock, who) -> None:
+    """While the ball rolls and bounces, now and then the MN stalls for 6 cycles (no PReq: the
+    drive carries its set positions on) or the drive for 30 (then one step over the whole
+    gap), or the drive's PReqs come 0.3 and 1.7 ms apart by turns (a loaded host): the drive
+    neither trips its following error nor times out. (The MN's stall in one step, and the
+    jitter landed on every set position, each tripped it: 2 and 23 faults.)"""
     from appliances.cn_drive.drive import DriveConfig
 
     loop, od, peers, drive = ready(panel, clock, Motion.CYCLIC,
@@ -344,10 +347,22 @@ def test_stalls_of_the_mn_do_not_trip_the_drive_in_cyclic_mode(panel, clock) -> 
         u, v = EVENT_CAMERA.table_to_pixel(x, y, BALL_RADIUS_MM)
         put_ball(loop, peers, clock, float(u), float(v), age_ns=0)
         clock.t += 1_000_000
-        if n % 300 < 6:  # stalled: no panel step, no PReq
-            drive.step(valid=False)
+        phase = n % 300
+        if who == "mn":
+            if phase < 6:  # no panel step, no PReq
+                drive.step(valid=False)
+            else:
+                loop.step()
+                drive.step()
+        elif who == "drive":
+            loop.step()
+            if phase < 30:
+                continue  # the drive does not run; its PReqs go stale
+            drive.dt = 31e-3 if phase == 30 else 1e-3
+            drive.step()
         else:
             loop.step()
+            drive.dt = 1.7e-3 if n % 2 else 0.3e-3
             drive.step()
     c = drive.drive.counters
     assert c.following_error_faults == 0 and c.command_timeouts == 0

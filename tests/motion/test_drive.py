@@ -317,14 +317,17 @@ def test_cyclic_synchronous_position_takes_each_target_as_the_set_position() -> 
     c.enable()
     c.home()
     start = c.positions()
-    speed = 2.0  # rad/s: the arm's speed for a ball at ~0.3 m/s
+    speed, accel = 2.0, 100.0  # rad/s (a ball at ~0.3 m/s), rad/s²: as the panel shapes them
+    pos, v = 0.0, 0.0
     for n in range(1, 301):
-        t = (start[0] + speed * n * DT, start[1] - speed * n * DT)
+        v = min(speed, v + accel * DT)
+        pos += v * DT
+        t = (start[0] + pos, start[1] - pos)
         out = c.step(0x0F, mode=CSP, target=t)
-        ax = c.drive.axes[0].axis
-        assert ax.p_set == t[0]  # exactly the target, at the end of each cycle
+        assert c.drive.axes[0].axis.p_set == t[0]  # exactly the target, at each cycle's end
     assert out.axes[0].mode_display == CSP
     assert out.axes[0].statusword & SW.OMS_12  # following the target
+    assert not out.axes[0].statusword & SW.INTERNAL_LIMIT_ACTIVE
     # after the ramp-in the actual position is within 0.1 mrad of the set position
     assert abs(out.axes[0].following_error) < 1e-4 and abs(out.axes[1].following_error) < 1e-4
     assert c.drive.axes[0].axis.v_set == pytest.approx(speed)
@@ -333,19 +336,31 @@ def test_cyclic_synchronous_position_takes_each_target_as_the_set_position() -> 
     p_set = c.drive.axes[0].axis.p_set
     for k in range(1, c.drive.config.command_timeout_cycles):  # short of the quick stop
         c.step(0x0F, mode=CSP, target=(0.0, 0.0), valid=False)
+        pos += speed * DT
         assert c.drive.axes[0].axis.p_set == pytest.approx(p_set + speed * k * DT)
-    for n in range(300 + c.drive.config.command_timeout_cycles, 400):
-        out = c.step(0x0F, mode=CSP, target=(start[0] + speed * n * DT, start[1] - speed * n * DT))
+    for n in range(100):
+        pos += speed * DT
+        out = c.step(0x0F, mode=CSP, target=(start[0] + pos, start[1] - pos))
     assert abs(out.axes[0].following_error) < 1e-4
     assert c.drive.counters.following_error_faults == 0
 
 
-def test_cyclic_target_beyond_the_speed_limit_is_approached_at_v_max() -> None:
+def test_a_cyclic_target_the_motor_cannot_follow_is_approached_within_its_limits() -> None:
+    """After a stall the next set position may lie far ahead: taken in one cycle it would trip
+    the following error; the drive approaches it at its profile acceleration instead (bit 11
+    while it does) and then lands on the targets again."""
     c = Cell()
     c.enable()
     c.home()
-    p0 = c.positions()[0]
-    c.step(0x0F, mode=CSP, target=(p0 + 1.0, c.positions()[1]))  # 1 rad in one 1 ms cycle
+    p0, p1 = c.positions()
     ax = c.drive.axes[0].axis
-    assert ax.p_set == pytest.approx(p0 + ax.p.v_max * DT)
-    assert c.out.axes[0].statusword & SW.INTERNAL_LIMIT_ACTIVE
+    prev = ax.v_set
+    for n in range(400):
+        out = c.step(0x0F, mode=CSP, target=(p0 + 0.2, p1))  # 0.2 rad at once
+        assert abs(ax.v_set - prev) <= ax.p.a_motor * DT + 1e-9
+        assert ax.p_set <= p0 + 0.2  # no overshoot
+        prev = ax.v_set
+        if n == 0:
+            assert out.axes[0].statusword & SW.INTERNAL_LIMIT_ACTIVE
+    assert ax.p_set == p0 + 0.2 and abs(out.axes[0].following_error) < 1e-4
+    assert c.drive.counters.following_error_faults == 0
