@@ -13,20 +13,22 @@ IK the loop has already solved): an alpha-beta filter on the position in table m
 velocity). Its gains are the steady ones for the time T since the previous sample (Kalata's
 tracking index λ = r·T², r = ``maneuver``: the ball's unmodelled acceleration over the
 estimates' scatter), so one setting serves the event path (a sample a cycle: α ≈ 0.13) and the
-frame path (one per 15.6 ms: α ≈ 0.88); after a (re)start the least-squares start,
-2(2k−1)/(k(k+1)) and 6/(k(k+1)) for the k-th sample, while it is the larger. It restarts when
+frame path (one per 15.6 ms: α ≈ 0.88), from a (re)start at the sample itself, at rest (a
+least-squares start, tried first, took its speed from the first few samples' scatter: metres
+per second at a millisecond apart). It restarts when
 a sample lies more than ``gate_mm`` from where the filter expected it (a jump: another source,
 the tracker on something else) or after ``hold_s`` without samples. (A bounce is no jump at a
 sample a millisecond: each sample lands a little off the prediction; a detector of the
 residuals' running mean was tried and gained nothing: there the arm's acceleration, not the
-filter, bounds the error.) Its speed is used once the track has ``track_samples`` samples (the
-first differences of estimates a millisecond apart are their scatter, metres per second of
-"speed") and is clipped to ``ball_max_mm_s``.
+filter, bounds the error.) Its speed is used only where it stands ``z`` standard deviations out
+of its own scatter (from the samples' scatter, the filter's gains and the time between them:
+a still ball's few, scattered estimates look like metres per second of "speed" at first), and
+is clipped to ``ball_max_mm_s``.
 
 The target: the filter's position, its speed through the IK's finite difference the joints'
 target speed. Between samples it moves on at that speed for at most ``hold_s``, never beyond
-where a ball's centre can be (``bounds``: a wall stops it). Without a sample for longer, for a
-young track, or below ``still_mm_s`` (a ball about to rest gives few, scattered estimates) the
+where a ball's centre can be (``bounds``: a wall stops it). Without a sample for longer, with
+no speed to speak of, or below ``still_mm_s`` (a ball about to rest gives few, scattered estimates) the
 target is the last sample itself, at rest: a ball at rest is held where its last estimate put
 it, as in PP.
 
@@ -68,13 +70,14 @@ class MotionParams:
     #: below this speed (mm/s) the target is the sample itself, at rest: a ball about to stop
     #: gives few, scattered estimates (LDSI passes little below ~30 mm/s), whose differences
     #: are no speed to carry on
-    still_mm_s: float = 30.0
+    still_mm_s: float = 50.0
     #: a wall the target meets within this time (s) caps the axes' speed toward it
     wall_s: float = 0.1
-    #: samples a (re)started track needs before its speed is used: the first differences of
-    #: estimates a millisecond apart are their scatter over a millisecond (m/s of "speed";
-    #: such a speed carried the arm 40 mm off a ball at rest in a corner)
-    track_samples: int = 5
+    #: the filter's speed is used only when it stands out of its own scatter by this many
+    #: standard deviations (from the samples' scatter, the filter's gains and the time between
+    #: samples): a still ball's few, scattered estimates look like 0.1-0.5 m/s of speed, which
+    #: carried the arm 40 mm off it in a corner
+    z: float = 3.0
     #: no ball on this table rolls faster (mm/s): a filter speed beyond is clipped to it
     ball_max_mm_s: float = 1500.0
     #: step of the IK's finite difference for the joints' speed (s)
@@ -82,7 +85,7 @@ class MotionParams:
 
     def __post_init__(self) -> None:
         for name in ("a_max", "v_max", "maneuver", "gate_mm", "hold_s", "still_mm_s", "wall_s",
-                     "track_samples", "ball_max_mm_s", "diff_s"):
+                     "z", "ball_max_mm_s", "diff_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
@@ -97,8 +100,8 @@ def steady_gains(lam: float) -> tuple[float, float]:
 class SetpointGenerator:
     """Both axes' CSP set positions (rad) from the ball samples; step() once per cycle."""
 
-    __slots__ = ("p", "_kin", "_bounds", "x", "y", "vx", "vy", "_k", "_raw", "_since",
-                 "_target", "_speed", "pos", "vel")
+    __slots__ = ("p", "_kin", "_bounds", "x", "y", "vx", "vy", "_k", "_moving", "_raw",
+                 "_since", "_target", "_speed", "pos", "vel")
 
     def __init__(self, kin: Kinematics, params: MotionParams = MotionParams(),
                  bounds: tuple[float, float, float, float] | None = None) -> None:
@@ -110,6 +113,7 @@ class SetpointGenerator:
         self.pos = [0.0, 0.0]  # set positions, rad
         self.vel = [0.0, 0.0]  # their speeds, rad/s
         self._k = 0  # samples since the filter's (re)start; 0: no sample yet
+        self._moving = False  # its speed stands out of its scatter (see MotionParams.z)
         self.x = self.y = self.vx = self.vy = 0.0
         self._raw: tuple[float, float] | None = None  # the last sample's joint angles
         self._since = math.inf  # s since the last sample
@@ -122,8 +126,14 @@ class SetpointGenerator:
         self.pos[i] = position
         self.vel[i] = 0.0
 
-    def sample(self, x_mm: float, y_mm: float, joints: tuple[float, float]) -> None:
-        """A new ball position (table mm) and its IK (rad), as the loop has taken it."""
+    def sample(self, x_mm: float, y_mm: float, joints: tuple[float, float],
+               scatter_mm: float = 1.0, period_s: float = math.inf) -> None:
+        """A new ball position (table mm) and its IK (rad), as the loop has taken it;
+        ``scatter_mm``: the standard deviation of such samples (the event path's ~1 mm, a
+        frame's ~0.4 mm); ``period_s``: how often the source gives one while the ball moves
+        (the event path about every cycle, the frame path every frame): a sample after more
+        than twice that comes from a ball too slow for its speed to be told from the
+        scatter."""
         p = self.p
         since = self._since
         k = self._k
@@ -135,12 +145,13 @@ class SetpointGenerator:
         if k == 0 or since > p.hold_s:
             k = 1
             self.x, self.y, self.vx, self.vy = x_mm, y_mm, 0.0, 0.0
+            self._moving = False
         else:
             k += 1
             alpha, beta = steady_gains(p.maneuver * since * since)
-            a0 = 2.0 * (2 * k - 1) / (k * (k + 1))
-            if a0 > alpha:
-                alpha, beta = a0, 6.0 / (k * (k + 1))
+            # the steady filter's speed error, per unit of the samples' scatter over T
+            spread = math.sqrt(2.0 * beta * beta / (alpha * (4.0 - 2.0 * alpha - beta)))
+            sigma_v = scatter_mm * spread / since if since > 0.0 else math.inf
             self.x = px + alpha * rx
             self.y = py + alpha * ry
             if since > 0.0:  # (two samples within one step: the position only)
@@ -150,6 +161,8 @@ class SetpointGenerator:
                 if sp > p.ball_max_mm_s:
                     self.vx *= p.ball_max_mm_s / sp
                     self.vy *= p.ball_max_mm_s / sp
+            self._moving = (since <= 2.0 * period_s
+                            and math.hypot(self.vx, self.vy) > p.z * sigma_v)
         self._k = k
         self._since = 0.0
         self._raw = joints
@@ -222,7 +235,7 @@ class SetpointGenerator:
             dt = cycle
         x, y, vx, vy = self.x, self.y, self.vx, self.vy
         wall = None
-        if (since > p.hold_s or self._k < p.track_samples
+        if (since > p.hold_s or not self._moving
                 or vx * vx + vy * vy < p.still_mm_s * p.still_mm_s):
             # no recent sample, a track too young for a speed, or a ball about to rest: the
             # sample itself, as in PP
