@@ -166,7 +166,8 @@ class SetpointGenerator:
         self._k = k
         self._since = 0.0
         self._raw = joints
-        self._target, self._speed = self._joints(self.x, self.y, self.vx, self.vy)
+        if self._moving:  # else the target is the sample itself (step): no IK to solve
+            self._target, self._speed = self._joints(self.x, self.y, self.vx, self.vy)
 
     def _joints(self, x: float, y: float, vx: float, vy: float
                 ) -> tuple[tuple[float, float], tuple[float, float]]:
