@@ -8,7 +8,8 @@ The cycle, as a drive runs it:
    with |v| <= v_max and |a| <= a_max (discrete-time braking curve, so it lands on the target
    without overshoot); in cyclic synchronous position the target IS the set position at the end
    of the cycle (the MN's set-point generator shapes it), reached by linear interpolation over
-   the cycle, its speed the velocity feed-forward (clipped to v_max);
+   the cycle, its speed the velocity feed-forward, wherever the motor can follow it; a target
+   it cannot follow (after a stall) is approached at a_max instead (`_cyclic_speed`);
 2. the position loop (P gain kv, 1/s, on the error at the start of the cycle, plus velocity and
    acceleration feed-forward of the profile) gives a velocity command, clipped to v_max;
 3. the velocity loop + motor follow it as a first-order lag (tau_s) whose acceleration the torque

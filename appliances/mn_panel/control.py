@@ -49,8 +49,8 @@ MIN_DT_S, MAX_DT_S = 1e-4, 0.05
 _CYCLE_LEN = (0x1006, 0)  # NMT_CycleLen_U32, µs
 #: per source, for the set-point generator: the samples' scatter (mm: the event path's
 #: estimates ~0.3 px, the frame path's blob centres, docs/bench_vision.md; manual and home
-#: exact) and how often one comes while the ball moves (s: the tracker about every cycle, the
-#: frame path at 64 fps; manual and home are no moving ball)
+#: exact) and how often one comes while the ball moves (s, at least the cycle: the tracker
+#: about every cycle, the frame path at 64 fps; manual and home are no moving ball)
 SAMPLES = {Source.EVENT: (1.0, 0.002), Source.FRAME: (0.4, 0.016),
            Source.MANUAL: (0.01, 0.0), Source.HOME: (0.01, 0.0)}
 #: cycles the reset acknowledgement stays 1 in cn_io's PReq (a clean edge for its PLC program)
@@ -192,6 +192,7 @@ class PanelLoop:
             self.latency.settle(self.preq_sent_ns())
         v, kc = self.values, self.k_cmd
         now = self.clock()
+        cycle_s = v[_CYCLE_LEN] * 1e-6
         cn = self.counters
         cn.cycles += 1
         src = v[kc["Source_U8"]]
@@ -250,7 +251,8 @@ class PanelLoop:
             else:
                 self._good = (to_units(xi), to_units(sigma))
                 self._good_stamp = stamp
-                self.motion.sample(x, y, (xi, sigma), *SAMPLES.get(src, (1.0, 0.002)))
+                scatter, period = SAMPLES.get(src, (1.0, 0.0))
+                self.motion.sample(x, y, (xi, sigma), scatter, max(period, cycle_s))
                 cn.samples_used += 1
                 v[ks["TargetX_I32"]] = _clip_i32(round(x * 1000.0))
                 v[ks["TargetY_I32"]] = _clip_i32(round(y * 1000.0))
@@ -271,11 +273,12 @@ class PanelLoop:
         v[ks["ActiveSource_U8"]] = src
         dt = (now - self._last_step) / 1e9 if self._last_step else 1e-3
         self._last_step = now
-        self._drive(v, kc, ks, MIN_DT_S if dt < MIN_DT_S else MAX_DT_S if dt > MAX_DT_S else dt)
+        self._drive(v, kc, ks, MIN_DT_S if dt < MIN_DT_S else MAX_DT_S if dt > MAX_DT_S else dt,
+                    cycle_s)
         if self.io is not None:
             self._io(v, kc, ks)
 
-    def _drive(self, v: dict, kc: dict, ks: dict, dt: float) -> None:
+    def _drive(self, v: dict, kc: dict, ks: dict, dt: float, cycle_s: float) -> None:
         kd = self.drv
         enable = bool(v[kc["DriveEnable_U8"]])
         reset = bool(v[kc["FaultReset_U8"]])
@@ -284,7 +287,7 @@ class PanelLoop:
         # CSP: this cycle's set positions from the generator; PP: the last good target
         cyclic = v[kc["MotionMode_U8"]] == Motion.CYCLIC
         # in PP too: its filter stays current, its axes held
-        setpoint = self.motion.step(dt, v[_CYCLE_LEN] * 1e-6)
+        setpoint = self.motion.step(dt, cycle_s)
         follow = CSP if cyclic else PP
         for i, ax, cw_k, mode_k, tgt_k, sw_k, disp_k, pos_k, st_k in self._axis_plan:
             ax.follow = follow
@@ -298,22 +301,20 @@ class PanelLoop:
             if cyclic and ax.following(display):
                 self._hold[i] = None
                 v[tgt_k] = to_units(setpoint[i])
-            elif cyclic:  # the set position waits where the axis is: following starts there
-                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
-                self._hold[i] = None
-                v[tgt_k] = v[pos_k]
-            elif ax.ready:
-                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
-                if good is not None:
-                    v[tgt_k] = good[i]
-                else:
-                    if self._hold[i] is None:
-                        self._hold[i] = v[pos_k]
-                    v[tgt_k] = self._hold[i]
             else:
+                # no set positions followed: they wait where the axis is, to start there
                 self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
-                self._hold[i] = None
-                v[tgt_k] = v[pos_k]  # follow the axis: enabling never jumps
+                if ax.ready and not cyclic:
+                    if good is None:
+                        if self._hold[i] is None:
+                            self._hold[i] = v[pos_k]
+                        good_i = self._hold[i]
+                    else:
+                        good_i = good[i]
+                    v[tgt_k] = good_i
+                else:  # follow the axis: enabling (or a mode change) never jumps
+                    self._hold[i] = None
+                    v[tgt_k] = v[pos_k]
             st = ax.state
             v[st_k] = 0xFF if st is None else int(st)
             if st is not None and st == 7 and self.last_error != PanelError.DRIVE_FAULT:

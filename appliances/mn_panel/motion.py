@@ -14,34 +14,36 @@ velocity). Its gains are the steady ones for the time T since the previous sampl
 tracking index λ = r·T², r = ``maneuver``: the ball's unmodelled acceleration over the
 estimates' scatter), so one setting serves the event path (a sample a cycle: α ≈ 0.13) and the
 frame path (one per 15.6 ms: α ≈ 0.88), from a (re)start at the sample itself, at rest (a
-least-squares start, tried first, took its speed from the first few samples' scatter: metres
-per second at a millisecond apart). It restarts when
-a sample lies more than ``gate_mm`` from where the filter expected it (a jump: another source,
-the tracker on something else) or after ``hold_s`` without samples. (A bounce is no jump at a
-sample a millisecond: each sample lands a little off the prediction; a detector of the
-residuals' running mean was tried and gained nothing: there the arm's acceleration, not the
-filter, bounds the error.) Its speed is used only where it stands ``z`` standard deviations out
-of its own scatter (from the samples' scatter, the filter's gains and the time between them:
-a still ball's few, scattered estimates look like metres per second of "speed" at first), and
-is clipped to ``ball_max_mm_s``.
+least-squares start, tried first, took its speed from the first few samples' scatter: metres per
+second at a millisecond apart). It restarts when a sample lies more than ``gate_mm`` from where
+the filter expected it (a jump: another source, the tracker on something else) or after
+``hold_s`` without samples. (A bounce is no jump at a sample a millisecond: each sample lands a
+little off the prediction; a detector of the residuals' running mean was tried and gained
+nothing: there the arm's acceleration, not the filter, bounds the error.) Its speed is used only
+where it stands ``z`` standard deviations out of its own scatter (from the samples' scatter, the
+filter's gains and the time between them: a still ball's few, scattered estimates look like
+metres per second of "speed" at first) and the sample came within twice the source's period for
+a moving ball (a later one comes from a ball too slow to tell), and is clipped to
+``ball_max_mm_s``.
 
 The target: the filter's position, its speed through the IK's finite difference the joints'
 target speed. Between samples it moves on at that speed for at most ``hold_s``, never beyond
-where a ball's centre can be (``bounds``: a wall stops it). Without a sample for longer, with
-no speed to speak of, or below ``still_mm_s`` (a ball about to rest gives few, scattered estimates) the
-target is the last sample itself, at rest: a ball at rest is held where its last estimate put
-it, as in PP.
+where a ball's centre can be (``bounds``: a wall stops it). Without a sample for longer, with no
+speed to speak of, or below ``still_mm_s`` (a ball about to rest gives few, scattered estimates)
+the target is the last sample itself, at rest: a ball at rest is held where its last estimate
+put it, as in PP.
 
 Per cycle and axis: the set position moves at the target's speed plus the speed from which
 braking at ``a_max`` stops on the target (the drive's own braking curve,
-appliances/common/braking.py, taken relative to the moving target, so a target at constant speed is followed without lag),
-within ``v_max``, its speed changing by at most ``a_max`` per second; toward a wall the target
-meets within ``wall_s`` no faster than the axis can stop at it (the ball turns back at the
-wall; an arm arriving at the ball's speed overshot it by 10–20 mm). Nothing is predicted beyond
-the samples: the arm aims where the latest estimate says the ball is.
+appliances/common/braking.py, taken relative to the moving target, so a target at constant speed
+is followed without lag), within ``v_max``, its speed changing by at most ``a_max`` per second;
+toward a wall the target meets within ``wall_s`` no faster than the axis can stop at it (the
+ball turns back at the wall; an arm arriving at the ball's speed overshot it by 10–20 mm).
+Nothing is predicted beyond the samples: the arm aims where the latest estimate says the ball
+is.
 
-Cost: a few float operations per cycle; two IKs per new sample and per cycle without one, one
-more near a wall (~5 µs each).
+Cost: ~2 µs a cycle; while the ball moves two IKs per new sample and per cycle without one, one
+more near a wall (12 µs a cycle in all, docs/BENCHMARKS.md, "Cyclic synchronous position").
 """
 from __future__ import annotations
 
@@ -94,7 +96,8 @@ class MotionParams:
 def steady_gains(lam: float) -> tuple[float, float]:
     """The steady-state alpha-beta gains for tracking index λ (Kalata 1984)."""
     root = math.sqrt(lam * lam + 8.0 * lam)
-    return ((lam + 4.0) * root - lam * lam - 8.0 * lam) / 8.0, (lam * lam + 4.0 * lam - lam * root) / 4.0
+    alpha = ((lam + 4.0) * root - lam * lam - 8.0 * lam) / 8.0
+    return alpha, (lam * lam + 4.0 * lam - lam * root) / 4.0
 
 
 class SetpointGenerator:
