@@ -13,7 +13,7 @@ import pytest
 
 from appliances.mn_panel.app import PanelApp, PanelConfig
 from appliances.mn_panel.hmi.server import HmiServer, load_or_create_token
-from appliances.mn_panel.objects import Source, cmd_key
+from appliances.mn_panel.objects import Motion, Source, cmd_key
 from epl.device import MnDevice
 from epl.dll.mn import MnConfig
 from epl.runtime.process import cn_specs_from_od
@@ -67,21 +67,23 @@ def test_changes_need_the_token_and_reach_the_od(hmi) -> None:
     hub = MemoryHub()
     app.attach(MnDevice(hub.attach(240), cn_specs_from_od(od, (1, 2, 3)), MnConfig(), od))
     code, r = post(url, json.dumps({"path": 3, "speed": "high", "source": "manual",
-                                    "manual_x": 210.5, "light": 0}).encode())
+                                    "manual_x": 210.5, "light": 0, "motion": "profile"}).encode())
     assert code == 200 and r["applied"]["manual_x"] == 210.5, r
     v = od.values
     assert v[cmd_key("Path_U8")] == 3 and v[cmd_key("Speed_U8")] == 2
     assert v[cmd_key("Source_U8")] == Source.MANUAL and v[cmd_key("ManualX_I32")] == 210_500
-    assert v[cmd_key("Light_U8")] == 0
+    assert v[cmd_key("Light_U8")] == 0 and v[cmd_key("MotionMode_U8")] == Motion.PROFILE
     # refused: out of range, unknown, malformed; the value stays
-    for bad in (b'{"path": 7}', b'{"speed": "fast"}', b'{"colour": 1}', b'not json', b'[]',
+    for bad in (b'{"path": 7}', b'{"speed": "fast"}', b'{"motion": "jerky"}', b'{"colour": 1}',
+                b'not json', b'[]',
                 b'{"vision": {"roi_x": 1}}', b'{"light": true}'):
         code, r = post(url, bad)
         assert code == 400 and r["ok"] is False, (bad, r)
     assert v[cmd_key("Path_U8")] == 3
     snap = json.loads(http_get(url + "api/state")[1])
-    assert [c["name"] for c in snap["changes"]][-5:] == ["path", "speed", "source", "manual_x",
-                                                         "light"]
+    assert [c["name"] for c in snap["changes"]][-6:] == ["path", "speed", "source", "manual_x",
+                                                         "light", "motion"]
+    assert snap["command"]["motion"] == "profile"
 
 
 def test_stream_paces_at_30_hz(hmi) -> None:

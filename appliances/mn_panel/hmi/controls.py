@@ -55,6 +55,15 @@ def _int(value: Any, what: str, lo: int, hi: int) -> int:
     return int(f)
 
 
+def _member(enum: Any, value: Any, what: str) -> Any:
+    """An enum member by its name (any case) or its value."""
+    try:
+        return enum[str(value).upper()] if isinstance(value, str) else enum(value)
+    except (KeyError, ValueError):
+        raise ChangeError(f"{what}: {value!r}; one of "
+                          + ", ".join(m.name.lower() for m in enum)) from None
+
+
 def _mm(value: Any, what: str) -> int:
     try:
         f = float(value)
@@ -95,19 +104,11 @@ class Controls:
     def apply_one(self, name: str, value: Any) -> Any:
         """Apply one change; returns the value as stored. ChangeError if refused."""
         if name == "source":
-            try:
-                src = Source[str(value).upper()] if isinstance(value, str) else Source(value)
-            except (KeyError, ValueError):
-                raise ChangeError(f"source: {value!r}; one of "
-                                  + ", ".join(s.name.lower() for s in Source)) from None
+            src = _member(Source, value, name)
             self._od("Source_U8", int(src))
             return src.name.lower()
         if name == "motion":
-            try:
-                m = Motion[str(value).upper()] if isinstance(value, str) else Motion(value)
-            except (KeyError, ValueError):
-                raise ChangeError(f"motion: {value!r}; one of "
-                                  + ", ".join(m.name.lower() for m in Motion)) from None
+            m = _member(Motion, value, name)
             self._od("MotionMode_U8", int(m))
             return m.name.lower()
         if name in ("manual_x", "manual_y"):
