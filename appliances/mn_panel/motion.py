@@ -149,23 +149,23 @@ class SetpointGenerator:
             k = 1
             self.x, self.y, self.vx, self.vy = x_mm, y_mm, 0.0, 0.0
             self._moving = False
+        elif since <= 0.0:  # a second sample within one step: it replaces the first
+            self.x, self.y = x_mm, y_mm
         else:
             k += 1
             alpha, beta = steady_gains(p.maneuver * since * since)
             # the steady filter's speed error, per unit of the samples' scatter over T
             spread = math.sqrt(2.0 * beta * beta / (alpha * (4.0 - 2.0 * alpha - beta)))
-            sigma_v = scatter_mm * spread / since if since > 0.0 else math.inf
             self.x = px + alpha * rx
             self.y = py + alpha * ry
-            if since > 0.0:  # (two samples within one step: the position only)
-                self.vx += beta * rx / since
-                self.vy += beta * ry / since
-                sp = math.hypot(self.vx, self.vy)
-                if sp > p.ball_max_mm_s:
-                    self.vx *= p.ball_max_mm_s / sp
-                    self.vy *= p.ball_max_mm_s / sp
-            self._moving = (since <= 2.0 * period_s
-                            and math.hypot(self.vx, self.vy) > p.z * sigma_v)
+            self.vx += beta * rx / since
+            self.vy += beta * ry / since
+            sp = math.hypot(self.vx, self.vy)
+            if sp > p.ball_max_mm_s:
+                self.vx *= p.ball_max_mm_s / sp
+                self.vy *= p.ball_max_mm_s / sp
+                sp = p.ball_max_mm_s
+            self._moving = since <= 2.0 * period_s and sp > p.z * scatter_mm * spread / since
         self._k = k
         self._since = 0.0
         self._raw = joints

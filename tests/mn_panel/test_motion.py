@@ -152,3 +152,14 @@ def test_the_arm_stops_at_a_wall_the_ball_bounces_off() -> None:
     back; with the table's bounds it brakes in time to stop there."""
     assert _bounce(at_rest_on(300.0, 150.0, bounds=(20.0, 380.0, 20.0, 280.0))) < 381.0
     assert _bounce(at_rest_on(300.0, 150.0)) > 385.0  # without them: past the wall
+
+
+def test_two_samples_within_one_step_the_second_replaces_the_first() -> None:
+    gen = at_rest_on(100.0, 150.0)
+    feed(gen, 100.0, 150.0)
+    gen.sample(101.0, 150.0, KIN.inverse(101.0, 150.0))
+    gen.sample(102.0, 151.0, KIN.inverse(102.0, 151.0))  # no step between: no time, no speed
+    assert (gen.x, gen.y) == (102.0, 151.0) and math.isfinite(gen.vx)
+    for _ in range(500):
+        gen.step(DT)
+    assert tcp(gen) == pytest.approx((102.0, 151.0), abs=1e-6)
