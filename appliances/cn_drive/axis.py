@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from appliances.common.braking import braking_speed
+from appliances.common.braking import braking_speed, chase_speed, limited_speed
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -151,13 +151,8 @@ class Axis:
                 and -dv_mot <= v - u <= dv_mot):
             self._v_ip = v
             return True
-        e = target - u * dt - p_set
-        rel = braking_speed(-e if e < 0.0 else e, self._amax, dt)
-        v = u + rel if e >= 0.0 else u - rel
-        dv_max = self._amax * dt
-        v = v_set + dv_max if v > v_set + dv_max else v_set - dv_max if v < v_set - dv_max else v
-        v = self._vmax if v > self._vmax else -self._vmax if v < -self._vmax else v
-        self._v_ip = v
+        want = chase_speed(target - u * dt - p_set, u, self._amax, dt)
+        self._v_ip = limited_speed(v_set, want, self._vmax, self._amax * dt)
         self.limited = True
         return False
 

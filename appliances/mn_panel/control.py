@@ -286,8 +286,10 @@ class PanelLoop:
         homed = 0
         # CSP: this cycle's set positions from the generator; PP: the last good target
         cyclic = v[kc["MotionMode_U8"]] == Motion.CYCLIC
-        # in PP too: its filter stays current, its axes held
-        setpoint = self.motion.step(dt, cycle_s)
+        if cyclic:
+            setpoint = self.motion.step(dt, cycle_s)
+        else:  # no set positions to make; its filter keeps the time, its axes are held below
+            self.motion.idle(dt)
         follow = CSP if cyclic else PP
         for i, ax, cw_k, mode_k, tgt_k, sw_k, disp_k, pos_k, st_k in self._axis_plan:
             ax.follow = follow

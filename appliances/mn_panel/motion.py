@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from appliances.common.braking import braking_speed
+from appliances.common.braking import braking_speed, chase_speed, limited_speed
 from appliances.mn_panel.kinematics import Kinematics
 
 
@@ -220,6 +220,11 @@ class SetpointGenerator:
         except ValueError:
             return None
 
+    def idle(self, dt: float) -> None:
+        """dt seconds pass with no set position asked for (profile position): the filter keeps
+        its time, so following can start from it."""
+        self._since += dt
+
     def step(self, dt: float, cycle: float | None = None) -> tuple[float, float]:
         """Advance dt seconds, the time since the last step; the set positions for this
         cycle's PReq. ``cycle``: the POWERLINK cycle; a longer dt (the MN stalled, no PReq
@@ -265,9 +270,7 @@ class SetpointGenerator:
         ball turns back at the wall, an arm that arrives at speed would overshoot it)."""
         p = self.p
         pos, v = self.pos[i], self.vel[i]
-        e = target - speed * dt - pos
-        rel = braking_speed(-e if e < 0.0 else e, p.a_max, dt)
-        want = speed + (rel if e >= 0.0 else -rel)
+        want = chase_speed(target - speed * dt - pos, speed, p.a_max, dt)
         if wall is not None:
             w = wall - pos
             if w > 0.0 and want > 0.0:
@@ -276,17 +279,7 @@ class SetpointGenerator:
             elif w < 0.0 and want < 0.0:
                 cap = braking_speed(-w, p.a_max, dt)
                 want = -cap if want < -cap else want
-        if want > p.v_max:
-            want = p.v_max
-        elif want < -p.v_max:
-            want = -p.v_max
-        dv = want - v
-        dv_max = p.a_max * dt
-        if dv > dv_max:
-            dv = dv_max
-        elif dv < -dv_max:
-            dv = -dv_max
-        v += dv
+        v = limited_speed(v, want, p.v_max, p.a_max * dt)
         pos += v * dt
         self.vel[i], self.pos[i] = v, pos
         return pos

@@ -8,7 +8,6 @@ import sys
 import time
 
 import click
-import numpy as np
 
 from appliances.common import bus
 from appliances.common import modbus_map as mm
@@ -17,10 +16,9 @@ from appliances.common.node_cli import endpoints as _endpoints
 
 def _snapshot(vp) -> dict:
     st, ln = vp.stats, vp.link.stats
-    t = st.proc_ns.values()
     return {"frames": st.frames, "overwritten": st.overwritten, "bad_frames": st.bad_frames,
             "status": st.status, "param_updates": st.param_updates,
-            "proc_ms_p50": float(np.median(t)) / 1e6 if len(t) else None,
+            "proc_ms_p50": st.proc_ns.summary(per=1e6)["p50"] if len(st.proc_ns) else None,
             "algorithm": st.algorithm(),
             "link": {"connected": vp.link.connected, "exchanges": ln.exchanges, "connects": ln.connects,
                      "connect_failures": ln.connect_failures, "drops": ln.drops, "skipped": ln.skipped,
