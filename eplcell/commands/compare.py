@@ -10,11 +10,14 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import click
 
 SPEEDS = ("low", "medium", "high")
+TRACKERS = ("fresh", "paper")
+MOTIONS = ("cyclic", "profile")  # the first is the default, its rows unmarked
 
 
 def _num(v: object, fmt: str = "{:.1f}") -> str:
@@ -45,8 +48,31 @@ def row(report: dict) -> dict:
             "nodes": report.get("nodes")}
 
 
+def _pair_lines(ev: dict | None, fr: dict | None, motion: str) -> list[str]:
+    """The frame/event ratios of one motion mode's pair of rows, and the event latency parts."""
+    lines = []
+    tag = f"({motion}) " if motion else ""
+    if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
+        algo = ""
+        if ev.get("algo_cpu_us_per_s") and fr.get("algo_cpu_us_per_s"):
+            per_pos = (fr.get("algo_us_per_position") or 0) / (
+                ev.get("algo_us_per_position") or 1)
+            algo = (f"; algorithm CPU x{fr['algo_cpu_us_per_s'] / ev['algo_cpu_us_per_s']:.1f}"
+                    f" per second, x{per_pos:.0f} per position")
+        lines.append(f"{'':7s} {tag}frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
+                     f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
+                     f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}{algo}")
+    parts = (ev or {}).get("latency_breakdown_ms") or {}
+    if parts:
+        lines.append(f"{'':7s} {tag}event latency parts p50/p99 ms: " + ", ".join(
+            f"{k} {_num(v.get('p50'), '{:.2f}')}/{_num(v.get('p99'), '{:.2f}')}"
+            for k, v in parts.items()))
+    return lines
+
+
 def table(results: dict[str, dict[str, dict]]) -> str:
-    head = (f"{'speed':7s} {'source':11s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
+    w = max([11, *(len(src) for by_src in results.values() for src in by_src)])
+    head = (f"{'speed':7s} {'source':{w}s} {'RMS mm':>7s} {'moving p50':>10s} {'p95':>6s} "
             f"{'still p50':>9s} {'lat p50':>8s} {'lat p99':>8s} {'lat max':>8s} "
             f"{'sensor kB/s':>11s} {'to panel kB/s':>13s} {'algo CPU-µs/s':>13s} "
             f"{'µs/position':>11s} {'CPU %':>6s}")
@@ -54,7 +80,7 @@ def table(results: dict[str, dict[str, dict]]) -> str:
     for speed, by_src in results.items():
         for src, r in by_src.items():
             lines.append(
-                f"{speed:7s} {src:11s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
+                f"{speed:7s} {src:{w}s} {_num(r['rms_mm']):>7s} {_num(r.get('moving_p50_mm')):>10s} "
                 f"{_num(r.get('moving_p95_mm')):>6s} {_num(r.get('still_p50_mm')):>9s} "
                 f"{_num(r['lat_p50_ms'], '{:.2f}'):>8s} {_num(r['lat_p99_ms'], '{:.2f}'):>8s} "
                 f"{_num(r['lat_max_ms'], '{:.2f}'):>8s} "
@@ -63,22 +89,8 @@ def table(results: dict[str, dict[str, dict]]) -> str:
                 f"{_num(r.get('algo_cpu_us_per_s'), '{:.0f}'):>13s} "
                 f"{_num(r.get('algo_us_per_position'), '{:.1f}'):>11s} "
                 f"{_num(r['cpu_total'], '{:.0f}'):>6s}")
-        ev, fr = by_src.get("event"), by_src.get("frame")
-        if ev and fr and ev["lat_p50_ms"] and fr["lat_p50_ms"] and ev["rms_mm"] and fr["rms_mm"]:
-            algo = ""
-            if ev.get("algo_cpu_us_per_s") and fr.get("algo_cpu_us_per_s"):
-                per_pos = (fr.get("algo_us_per_position") or 0) / (
-                    ev.get("algo_us_per_position") or 1)
-                algo = (f"; algorithm CPU x{fr['algo_cpu_us_per_s'] / ev['algo_cpu_us_per_s']:.1f}"
-                        f" per second, x{per_pos:.0f} per position")
-            lines.append(f"{'':7s} frame/event: latency p50 x{fr['lat_p50_ms'] / ev['lat_p50_ms']:.1f}"
-                         f", p99 x{(fr['lat_p99_ms'] or 0) / (ev['lat_p99_ms'] or 1):.1f}; "
-                         f"RMS error x{fr['rms_mm'] / ev['rms_mm']:.1f}{algo}")
-        parts = (ev or {}).get("latency_breakdown_ms") or {}
-        if parts:
-            lines.append(f"{'':7s} event latency parts p50/p99 ms: " + ", ".join(
-                f"{k} {_num(v.get('p50'), '{:.2f}')}/{_num(v.get('p99'), '{:.2f}')}"
-                for k, v in parts.items()))
+        for m in ("", *(f"-{mo}" for mo in MOTIONS[1:])):
+            lines += _pair_lines(by_src.get(f"event{m}"), by_src.get(f"frame{m}"), m[1:])
     return "\n".join(lines)
 
 
@@ -116,6 +128,42 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class Run:
+    """One `eplcell up` of the comparison: its row label and what it passes to `up`."""
+
+    speed: str
+    label: str  # event, frame; -paper for the paper's tracker, -profile for profile position
+    source: str
+    tracker: str | None  # None: the frame source (the camera's tracker does not count)
+    motion: str
+
+
+def plan(speeds: tuple[str, ...], trackers: tuple[str, ...], motions: tuple[str, ...]) -> list[Run]:
+    """The runs, speed by speed: for each motion mode, the event source with each tracker, then
+    the frame source. The defaults (fresh tracker, cyclic synchronous position) carry no
+    suffix, so a plain comparison reads event / frame."""
+    runs = []
+    for speed in speeds:
+        for motion in motions:
+            m = "" if motion == "cyclic" else f"-{motion}"
+            for tracker in trackers:
+                t = "" if tracker == "fresh" else f"-{tracker}"
+                runs.append(Run(speed, f"event{t}{m}", "event", tracker, motion))
+            runs.append(Run(speed, f"frame{m}", "frame", None, motion))
+    return runs
+
+
+def _choices(value: str, known: tuple[str, ...], hint: str) -> tuple[str, ...]:
+    """A comma list of known names, in the order given (a one-line error otherwise)."""
+    chosen = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
+    bad = [v for v in chosen if v not in known]
+    if bad or not chosen:
+        raise click.BadParameter(f"unknown {', '.join(bad) or repr(value)}; a comma list of "
+                                 + ", ".join(known), param_hint=hint)
+    return chosen
+
+
 @click.command()
 @click.option("--speeds", default=",".join(SPEEDS), show_default=True,
               help="comma list of low, medium, high")
@@ -130,43 +178,37 @@ def picture(path: Path, results: dict[str, dict[str, dict]]) -> None:
 @click.option("--trackers", default="fresh", show_default=True,
               help="the camera's tracker(s) for the event runs, comma list of fresh, paper "
                    "(each is a row: event = fresh, event-paper = the paper's windows)")
+@click.option("--motions", default="cyclic", show_default=True,
+              help="how the drive follows, comma list of cyclic, profile (each a pair of "
+                   "rows: event / frame = cyclic, event-profile / frame-profile)")
 def command(speeds: str, path_: int, seed: int, duration: float, cycle_us: int | None,
-            out_dir: str | None, trackers: str) -> None:
+            out_dir: str | None, trackers: str, motions: str) -> None:
     """Run the cell with the event and the frame source at each speed; print them side by side."""
-    chosen = tuple(s.strip() for s in speeds.split(",") if s.strip())
-    bad = [s for s in chosen if s not in SPEEDS]
-    if bad or not chosen:
-        raise click.BadParameter(f"unknown speed {', '.join(bad) or speeds!r}; known: "
-                                 + ", ".join(SPEEDS), param_hint="--speeds")
-    modes = tuple(t.strip() for t in trackers.split(",") if t.strip())
-    if not modes or any(m not in ("fresh", "paper") for m in modes):
-        raise click.BadParameter(f"{trackers!r}: a comma list of fresh, paper",
-                                 param_hint="--trackers")
-    runs = [("event" if m == "fresh" else f"event-{m}", "event", m) for m in modes]
-    runs.append(("frame", "frame", None))
+    runs = plan(_choices(speeds, SPEEDS, "--speeds"), _choices(trackers, TRACKERS, "--trackers"),
+                _choices(motions, MOTIONS, "--motions"))
     out = Path(out_dir or Path("/tmp/eplcell", time.strftime("compare-%Y%m%d-%H%M%S")))
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict]] = {}
-    for speed in chosen:
-        for label, src, mode in runs:
-            run = out / f"{speed}-{label}"
-            report = run / "report.json"
-            cmd = [sys.executable, "-m", "eplcell", "up", "--quiet", "--duration",
-                   str(duration), "--source", src, "--speed", speed, "--path", str(path_),
-                   "--seed", str(seed), "--run-dir", str(run), "--report", str(report)]
-            if mode:
-                cmd += ["--tracker", mode]
-            if cycle_us:
-                cmd += ["--cycle-us", str(cycle_us)]
-            click.echo("eplcell compare: " + " ".join(["eplcell", *cmd[3:]]), err=True)
-            proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, timeout=duration + 180)
-            (out / f"{speed}-{label}.log").write_text(proc.stdout)
-            if proc.returncode != 0 or not report.exists():
-                tail = "\n".join(proc.stdout.splitlines()[-8:])
-                raise click.ClickException(f"the {speed}/{label} run failed "
-                                           f"(exit {proc.returncode}):\n{tail}")
-            results.setdefault(speed, {})[label] = row(json.loads(report.read_text()))
+    for r in runs:
+        run = out / f"{r.speed}-{r.label}"
+        report = run / "report.json"
+        cmd = [sys.executable, "-m", "eplcell", "up", "--quiet", "--duration",
+               str(duration), "--source", r.source, "--speed", r.speed, "--path", str(path_),
+               "--seed", str(seed), "--run-dir", str(run), "--report", str(report),
+               "--motion", r.motion]
+        if r.tracker:
+            cmd += ["--tracker", r.tracker]
+        if cycle_us:
+            cmd += ["--cycle-us", str(cycle_us)]
+        click.echo("eplcell compare: " + " ".join(["eplcell", *cmd[3:]]), err=True)
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, timeout=duration + 180)
+        (out / f"{r.speed}-{r.label}.log").write_text(proc.stdout)
+        if proc.returncode != 0 or not report.exists():
+            tail = "\n".join(proc.stdout.splitlines()[-8:])
+            raise click.ClickException(f"the {r.speed}/{r.label} run failed "
+                                       f"(exit {proc.returncode}):\n{tail}")
+        results.setdefault(r.speed, {})[r.label] = row(json.loads(report.read_text()))
     (out / "compare.json").write_text(json.dumps(
         {"path": path_, "seed": seed, "duration_s": duration, "results": results}, indent=2))
     picture(out / "compare.png", results)
