@@ -38,6 +38,30 @@ NICENESS: dict[str, int] = {"mn_panel": -10, "cn_camera": -10, "cn_drive": -10, 
                             "plant": -10, "vision_pc": 0}
 #: the self-score recorder: a measurement, never ahead of what it measures
 SCORER_NICE = 10
+#: how long the scorer may take to write its score after SIGTERM: an hour of 1 kHz truth
+#: (~200 MB) takes about a second; beyond this it is taken as hung
+SCORER_STOP_S = 60.0
+
+
+def _stop_scorer(proc: subprocess.Popen, timeout_s: float = SCORER_STOP_S) -> bool:
+    """SIGTERM, and the time to write the score; True if it stopped. One that did not is
+    asked for its threads' stacks (eplcell.scorer.STACKS_SIGNAL, into scorer.log), then
+    killed."""
+    from eplcell.scorer import STACKS_SIGNAL
+
+    try:
+        os.killpg(proc.pid, 15)
+        proc.wait(timeout_s)
+        return True
+    except ProcessLookupError:
+        return True
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, STACKS_SIGNAL)
+            time.sleep(0.5)
+        proc.kill()
+        proc.wait(5)
+        return False
 
 
 def niceness(name: str, privileged: bool) -> int:
@@ -152,6 +176,8 @@ class Cell:
         self._stopping = False
         self.warmup_s = 0.0
         self._scorer: subprocess.Popen | None = None
+        #: the scorer did not stop within SCORER_STOP_S of SIGTERM: killed, no score written
+        self.scorer_hung = False
         self._cpu0: dict[str, float] = {}
         self._cpu0_t = time.monotonic()
         #: CPU per appliance over the run, sampled as the cell stops
@@ -384,11 +410,7 @@ class Cell:
         if self.procs and not self.final_cpu:
             self.final_cpu = self.cpu_percent()
         if self._scorer is not None:  # first: it writes the score as it stops
-            try:
-                os.killpg(self._scorer.pid, 15)
-                self._scorer.wait(60)  # it writes the whole run's truth as it stops
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                self._scorer.kill()
+            self.scorer_hung = not _stop_scorer(self._scorer)
             self._scorer = None
         try:  # undo injected faults first (stopped processes, diverted links)
             from eplcell.faults import clear_run

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from eplcell.cell import Cell
+from eplcell.cell import SCORER_STOP_S, Cell
 
 
 def final_states(cell: Cell) -> dict[str, str]:
@@ -38,6 +38,11 @@ def write_outputs(cell: Cell, *, source: str | None, capture: str | None,
         out.write_text(json.dumps(report, indent=2))
         rep.picture(out.with_suffix(".png"), report, arrays)
         lines += [rep.table(report), f"report: {out} (+ {out.with_suffix('.png').name})"]
+        if cell.scorer_hung:
+            lines.append(f"no score: the scorer did not stop within {SCORER_STOP_S:.0f} s of "
+                         "being told and was killed (its threads' stacks are at the end of "
+                         f"{run_dir / 'scorer.log'}); the tracking error and the data rates "
+                         "above are missing or wrong")
     (run_dir / "summary.json").write_text(json.dumps(cell.statuses(), indent=2))
     lines.append("")
     lines += [f"{name:10s} {state}" for name, state in final_states(cell).items()]

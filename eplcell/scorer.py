@@ -10,6 +10,7 @@ folder; :mod:`eplcell.report` joins them with the nodes' own figures.
 """
 from __future__ import annotations
 
+import faulthandler
 import json
 import signal
 import threading
@@ -27,6 +28,8 @@ from eplcell.report import tracking_error
 
 #: the last second's tracking error, rewritten every 0.5 s while the cell runs
 LIVE_FILE = "score.live.json"
+#: makes the scorer write every thread's Python stack to its log (faulthandler)
+STACKS_SIGNAL = signal.SIGUSR1
 
 
 class Scorer:
@@ -143,6 +146,9 @@ class Scorer:
 def main(connect: tuple[str, ...], run_dir: str, duration: float | None) -> None:
     """Record the plant's ground truth and the sensors' output until SIGTERM."""
     stop = threading.Event()
+    # the cell asks for every thread's stack (into this process's log) before it kills a
+    # scorer that did not stop when told: its score is lost, so at least say where it hung
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     scorer = Scorer(list(connect))

@@ -76,3 +76,66 @@ def test_data_rates_come_from_the_plants_own_counts(tmp_path) -> None:
     assert score["messages"]["frames"] == [256, 80_000_000]
     assert score["rates_bytes_per_s"]["events"] == 400_000
     assert score["rates_bytes_per_s"]["frames"] == 40_000_000
+
+
+def _scorer_like(tmp_path, body: str):
+    import subprocess
+    import sys
+
+    log = open(tmp_path / "scorer.log", "wb")
+    return subprocess.Popen([sys.executable, "-c", body], stdout=log, stderr=log,
+                            start_new_session=True), tmp_path / "scorer.log"
+
+
+def test_a_scorer_that_does_not_stop_leaves_its_stacks_and_is_killed(tmp_path) -> None:
+    """The cell's stop: SIGTERM, the time to write; a scorer still there after it (one hung in
+    a whole-cell run, and the run's score was lost without a word) is asked for its threads'
+    stacks, then killed."""
+    import time
+
+    from eplcell.cell import _stop_scorer
+
+    proc, log = _scorer_like(tmp_path, (
+        "import faulthandler, signal, sys, threading\n"
+        "from eplcell.scorer import STACKS_SIGNAL\n"
+        "faulthandler.register(STACKS_SIGNAL, all_threads=True)\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "def stuck_here():\n"
+        "    print('ready', flush=True); sys.stderr.flush(); threading.Event().wait()\n"
+        "stuck_here()\n"))
+    try:
+        deadline = time.monotonic() + 30
+        while b"ready" not in log.read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _stop_scorer(proc, timeout_s=1.0) is False
+        assert proc.poll() is not None
+        text = log.read_text()
+        assert "stuck_here" in text and "most recent call first" in text, text
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+
+
+def test_a_scorer_that_stops_writes_its_score(tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+    import time
+
+    from eplcell.cell import _stop_scorer
+    from tests.helpers import free_port
+
+    log = open(tmp_path / "scorer.log", "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "eplcell.scorer", "--connect",
+                             f"tcp/127.0.0.1:{free_port()}", "--run-dir", str(tmp_path)],
+                            stdout=log, stderr=log, start_new_session=True)
+    try:
+        time.sleep(2.0)  # its session open (no plant: zenoh keeps retrying the connect)
+        assert _stop_scorer(proc, timeout_s=30.0) is True
+        assert proc.returncode == 0, (tmp_path / "scorer.log").read_text()
+        assert json.loads((tmp_path / "score.json").read_text())["truth_records"] == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
