@@ -49,10 +49,11 @@ MIN_DT_S, MAX_DT_S = 1e-4, 0.05
 _CYCLE_LEN = (0x1006, 0)  # NMT_CycleLen_U32, µs
 #: per source, for the set-point generator: the samples' scatter (mm: the event path's
 #: estimates ~0.3 px, the frame path's blob centres, docs/bench_vision.md; manual and home
-#: exact) and how often one comes while the ball moves (s, at least the cycle: the tracker
-#: about every cycle, the frame path at 64 fps; manual and home are no moving ball)
-SAMPLES = {Source.EVENT: (1.0, 0.002), Source.FRAME: (0.4, 0.016),
-           Source.MANUAL: (0.01, 0.0), Source.HOME: (0.01, 0.0)}
+#: exact), how often one comes while the ball moves (s, at least the cycle: the tracker
+#: about every cycle, the frame path at 64 fps; manual and home are no moving ball) and
+#: whether it is an estimate, which can be an outlier (manual and home are asked for)
+SAMPLES = {Source.EVENT: (1.0, 0.002, True), Source.FRAME: (0.4, 0.016, True),
+           Source.MANUAL: (0.01, 0.0, False), Source.HOME: (0.01, 0.0, False)}
 #: cycles the reset acknowledgement stays 1 in cn_io's PReq (a clean edge for its PLC program)
 RESET_PULSE_CYCLES = 20
 #: camera module constants giving the pixel fixed point: pixels per LSB, or LSBs per pixel
@@ -251,8 +252,8 @@ class PanelLoop:
             else:
                 self._good = (to_units(xi), to_units(sigma))
                 self._good_stamp = stamp
-                scatter, period = SAMPLES.get(src, (1.0, 0.0))
-                self.motion.sample(x, y, (xi, sigma), scatter, max(period, cycle_s))
+                scatter, period, measured = SAMPLES.get(src, (1.0, 0.0, False))
+                self.motion.sample(x, y, (xi, sigma), scatter, max(period, cycle_s), measured)
                 cn.samples_used += 1
                 v[ks["TargetX_I32"]] = _clip_i32(round(x * 1000.0))
                 v[ks["TargetY_I32"]] = _clip_i32(round(y * 1000.0))

@@ -17,7 +17,12 @@ frame path (one per 15.6 ms: α ≈ 0.88), from a (re)start at the sample itself
 least-squares start, tried first, took its speed from the first few samples' scatter: metres per
 second at a millisecond apart). It restarts when a sample lies more than ``gate_mm`` from where
 the filter expected it (a jump: another source, the tracker on something else) or after
-``hold_s`` without samples. (A bounce is no jump at a sample a millisecond: each sample lands a
+``hold_s`` without samples. An estimate that far off (from the prediction, or after a quiet
+spell from the last sample) on a source that sees the ball every few ms (the event path) waits
+for the next one: the filter restarts there when that one confirms the place, and an outlier
+followed by silence is never taken (in the cell a ball's last estimate before it came to rest
+lay 39 mm away and the arm stayed there for the whole rest; docs/bench_ldsi.md, "Sixteen runs
+at high speed"). A frame, a manual target or the home pose is taken at once. (A bounce is no jump at a sample a millisecond: each sample lands a
 little off the prediction; a detector of the residuals' running mean was tried and gained
 nothing: there the arm's acceleration, not the filter, bounds the error.) Its speed is used only
 where it stands ``z`` standard deviations out of its own scatter (from the samples' scatter, the
@@ -104,7 +109,7 @@ class SetpointGenerator:
     """Both axes' CSP set positions (rad) from the ball samples; step() once per cycle."""
 
     __slots__ = ("p", "_kin", "_bounds", "x", "y", "vx", "vy", "_k", "_moving", "_raw",
-                 "_since", "_target", "_speed", "pos", "vel")
+                 "_since", "_target", "_speed", "_last", "_pending", "pos", "vel")
 
     def __init__(self, kin: Kinematics, params: MotionParams = MotionParams(),
                  bounds: tuple[float, float, float, float] | None = None) -> None:
@@ -122,6 +127,9 @@ class SetpointGenerator:
         self._since = math.inf  # s since the last sample
         self._target = (0.0, 0.0)  # joint target and its speed at the last sample
         self._speed = (0.0, 0.0)
+        self._last = (0.0, 0.0)  # the last sample taken (table mm)
+        #: an estimate of a slow ball outside the gate, waiting for a second one near it
+        self._pending: tuple[float, float] | None = None
 
     def hold_axis(self, i: int, position: float) -> None:
         """Axis i is not following (not enabled, homing, changing mode): its set position is
@@ -130,22 +138,40 @@ class SetpointGenerator:
         self.vel[i] = 0.0
 
     def sample(self, x_mm: float, y_mm: float, joints: tuple[float, float],
-               scatter_mm: float = 1.0, period_s: float = math.inf) -> None:
+               scatter_mm: float = 1.0, period_s: float = math.inf,
+               measured: bool = True) -> None:
         """A new ball position (table mm) and its IK (rad), as the loop has taken it;
         ``scatter_mm``: the standard deviation of such samples (the event path's ~1 mm, a
         frame's ~0.4 mm); ``period_s``: how often the source gives one while the ball moves
         (the event path about every cycle, the frame path every frame): a sample after more
         than twice that comes from a ball too slow for its speed to be told from the
-        scatter."""
+        scatter; ``measured``: an estimate, which may be an outlier (a vision source), not a
+        position asked for (manual, home), which is taken as it comes."""
         p = self.p
         since = self._since
         k = self._k
-        if k and since <= p.hold_s:
-            px, py = self.x + self.vx * since, self.y + self.vy * since
+        restart = k == 0 or since > p.hold_s
+        if k:
+            if since <= p.hold_s:  # where the filter expects it
+                px, py = self.x + self.vx * since, self.y + self.vy * since
+            else:  # where the target rests: the last sample
+                px, py = self._last
             rx, ry = x_mm - px, y_mm - py
             if rx * rx + ry * ry > p.gate_mm * p.gate_mm:
-                k = 0
-        if k == 0 or since > p.hold_s:
+                if measured and 2.0 * period_s <= p.hold_s:
+                    # a source that sees the ball every few ms: one estimate far off, alone,
+                    # is the tracker on something else (a ball coming to rest whose last
+                    # estimate lay 39 mm away was held there for the whole rest); the
+                    # filter restarts there when the next estimate confirms the place
+                    pend = self._pending
+                    self._pending = (x_mm, y_mm)
+                    if pend is None or ((x_mm - pend[0]) ** 2 + (y_mm - pend[1]) ** 2
+                                        > p.gate_mm * p.gate_mm):
+                        return
+                restart = True
+        self._pending = None
+        self._last = (x_mm, y_mm)
+        if restart:
             k = 1
             self.x, self.y, self.vx, self.vy = x_mm, y_mm, 0.0, 0.0
             self._moving = False

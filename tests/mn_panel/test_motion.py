@@ -86,6 +86,70 @@ def test_a_jump_restarts_the_filter_at_the_new_sample() -> None:
     assert (gen.x, gen.y, gen.vx, gen.vy) == (250.0, 100.0, 0.0, 0.0)
 
 
+EVENT_PERIOD = 0.002  # the event path's period, as the panel passes it
+
+
+def slow_track(gen: SetpointGenerator, n: int = 200) -> tuple[float, float]:
+    """A ball rolling at 25 mm/s, an estimate a cycle from the event path; its last one."""
+    for k in range(n):
+        x = 300.0 + 0.025 * k
+        gen.sample(x, 150.0, KIN.inverse(x, 150.0), 1.0, EVENT_PERIOD)
+        gen.step(DT)
+    return x, 150.0
+
+
+@pytest.mark.parametrize("gap_cycles", [1, 34])
+def test_one_estimate_far_off_then_silence_is_not_followed(gap_cycles: int) -> None:
+    """In the cell a ball coming to rest gave one last estimate 39 mm from it (34 ms after the
+    one before, then none for 3.9 s) and the arm was held there for the whole rest: on the event
+    path a jump is taken when the next estimate confirms it."""
+    gen = at_rest_on(300.0, 150.0)
+    last = slow_track(gen)
+    for _ in range(gap_cycles - 1):
+        gen.step(DT)
+    gen.sample(335.0, 170.0, KIN.inverse(335.0, 170.0), 1.0, EVENT_PERIOD)
+    for _ in range(2000):
+        gen.step(DT)
+    fx, fy = tcp(gen)
+    assert math.hypot(fx - last[0], fy - last[1]) < 0.1, (fx, fy)
+
+
+def test_a_jump_the_next_estimate_confirms_is_followed() -> None:
+    gen = at_rest_on(300.0, 150.0)
+    slow_track(gen)
+    for x in (335.0, 335.4):
+        gen.sample(x, 170.0, KIN.inverse(x, 170.0), 1.0, EVENT_PERIOD)
+        gen.step(DT)
+    assert (gen.x, gen.y, gen.vx, gen.vy) == (335.4, 170.0, 0.0, 0.0)  # restarted there
+    for _ in range(2000):
+        gen.step(DT)
+    fx, fy = tcp(gen)
+    assert math.hypot(fx - 335.4, fy - 170.0) < 0.1, (fx, fy)
+
+
+def test_an_outlier_between_estimates_leaves_the_track_as_it_was() -> None:
+    gen = at_rest_on(100.0, 150.0)
+    for n in range(100):
+        gen.sample(100.0 + 0.3 * n, 150.0, KIN.inverse(100.0 + 0.3 * n, 150.0), 1.0,
+                   EVENT_PERIOD)
+        gen.step(DT)
+    gen.sample(60.0, 200.0, KIN.inverse(60.0, 200.0), 1.0, EVENT_PERIOD)  # far off, alone
+    gen.step(DT)
+    x = 100.0 + 0.3 * 101
+    gen.sample(x, 150.0, KIN.inverse(x, 150.0), 1.0, EVENT_PERIOD)  # the ball again
+    assert gen.vx == pytest.approx(300.0, rel=0.02) and gen.x == pytest.approx(x, abs=0.2)
+
+
+@pytest.mark.parametrize("measured, period", [(False, EVENT_PERIOD), (True, 0.016)])
+def test_a_target_asked_for_and_a_frame_are_taken_at_once(measured: bool, period: float) -> None:
+    """A manual target or the home pose is no estimate that can be an outlier; a frame comes
+    15.6 ms after the last, too late for one to confirm another within the hold time."""
+    gen = at_rest_on(300.0, 150.0)
+    slow_track(gen)
+    gen.sample(200.0, 100.0, KIN.inverse(200.0, 100.0), 0.01, period, measured=measured)
+    assert (gen.x, gen.y) == (200.0, 100.0)
+
+
 def test_between_frames_the_target_moves_on_at_the_ball_s_speed() -> None:
     """The frame path's 64 samples per second: the set position moves every cycle, not in a
     stair of 4.7 mm steps, and stays within a cycle's travel of the ball at its last frame,
