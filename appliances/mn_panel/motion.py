@@ -22,14 +22,14 @@ spell from the last sample) on a source that sees the ball every few ms (the eve
 for the next one: the filter restarts there when that one confirms the place, and an outlier
 followed by silence is never taken (in the cell a ball's last estimate before it came to rest
 lay 39 mm away and the arm stayed there for the whole rest; docs/bench_ldsi.md, "Sixteen runs
-at high speed"). A frame, a manual target or the home pose is taken at once. (A bounce is no jump at a sample a millisecond: each sample lands a
-little off the prediction; a detector of the residuals' running mean was tried and gained
-nothing: there the arm's acceleration, not the filter, bounds the error.) Its speed is used only
-where it stands ``z`` standard deviations out of its own scatter (from the samples' scatter, the
-filter's gains and the time between them: a still ball's few, scattered estimates look like
-metres per second of "speed" at first) and the sample came within twice the source's period for
-a moving ball (a later one comes from a ball too slow to tell), and is clipped to
-``ball_max_mm_s``.
+at high speed"). A frame, a manual target or the home pose is taken at once. (A bounce is no
+jump at a sample a millisecond: each sample lands a little off the prediction; a detector of
+the residuals' running mean was tried and gained nothing: there the arm's acceleration, not the
+filter, bounds the error.) Its speed is used only where it stands ``z`` standard deviations
+out of its own scatter (from the samples' scatter, the filter's gains and the time between
+them: a still ball's few, scattered estimates look like metres per second of "speed" at first)
+and the sample came within twice the source's period for a moving ball (a later one comes from
+a ball too slow to tell), and is clipped to ``ball_max_mm_s``.
 
 The target: the filter's position, its speed through the IK's finite difference the joints'
 target speed. Between samples it moves on at that speed for at most ``hold_s``, never beyond
@@ -128,7 +128,7 @@ class SetpointGenerator:
         self._target = (0.0, 0.0)  # joint target and its speed at the last sample
         self._speed = (0.0, 0.0)
         self._last = (0.0, 0.0)  # the last sample taken (table mm)
-        #: an estimate of a slow ball outside the gate, waiting for a second one near it
+        #: an estimate outside the gate (event path), waiting for the next one near it
         self._pending: tuple[float, float] | None = None
 
     def hold_axis(self, i: int, position: float) -> None:
