@@ -26,6 +26,7 @@ BENCHES: dict[str, str] = {
     "tracker": "appliances.cn_camera.bench_tracker",
     "vision": "epltools.bench.vision",
     "panel": "epltools.bench.panel",
+    "motion": "epltools.bench.motion",
     "scale": "epltools.bench.scale",
 }
 
