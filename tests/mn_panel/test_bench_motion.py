@@ -12,9 +12,8 @@ import numpy as np
 from appliances.cn_camera.process_data import BALL_SCALE, LAYOUT
 from appliances.common import bus
 from appliances.common.geometry import BALL_RADIUS_MM, EVENT_CAMERA
-from epltools.analysis.synth import _write_pcap
 from epltools.bench.motion import camera_estimates, replay
-from epltools.pcap import LINKTYPE_ETHERNET
+from epltools.pcap import PcapWriter
 
 T0 = 1_800_000_000_000_000_000  # ns, CLOCK_REALTIME
 
@@ -52,7 +51,9 @@ def write_run(tmp_path: Path, outlier: bool) -> tuple[Path, Path]:
     if outlier:  # the tracker on something else, once, then silence
         recs.append((T0 + 6_034_400_000, pres(T0 + 6_034_000_000, 290.0, 170.0)))
     with open(tmp_path / "seg.pcap", "wb") as f:
-        _write_pcap(f, recs, LINKTYPE_ETHERNET)
+        w = PcapWriter(f)
+        for t_ns, frame in recs:
+            w.write(t_ns, frame)
     return tmp_path, tmp_path / "seg.pcap"
 
 
