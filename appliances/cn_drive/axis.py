@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from appliances.cn_drive.process_data import GEAR_RATIO, MOTOR_RPM, PROFILE_ACCELERATION_RAD_S2
 from appliances.common.braking import braking_speed, chase_speed, limited_speed
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
@@ -49,9 +50,9 @@ class AxisParams:
     link) is 40x that, so only a real fault (a blocked arm, too little torque) trips it.
     """
 
-    motor_rpm: float = 3000.0  # nominal motor speed
-    gear_ratio: float = 10.0  # motor turns per arm turn
-    a_max: float = 200.0  # profile acceleration/deceleration, rad/s² (0x6083/0x6084)
+    motor_rpm: float = MOTOR_RPM  # nominal motor speed
+    gear_ratio: float = GEAR_RATIO  # motor turns per arm turn
+    a_max: float = PROFILE_ACCELERATION_RAD_S2  # profile acceleration/deceleration (0x6083/0x6084)
     decel_quick_stop: float = 300.0  # quick stop deceleration, rad/s² (0x6085)
     a_motor: float = 300.0  # torque limit as arm acceleration, rad/s²
     coast_decel: float = 20.0  # friction deceleration without torque, rad/s²

@@ -39,6 +39,8 @@ go to the plant while nothing moves; while moving: every drive cycle).
 """
 from __future__ import annotations
 
+import math
+
 from appliances.common.cn_dictionary import cn_object_dictionary
 from epl.od import Access, DataType as T, ObjectDictionary, Var, record
 from epl.pdo_layout import CnPdoLayout, PdoVar
@@ -62,6 +64,12 @@ FLAG_COMMAND_TIMEOUT = 1 << 2
 I32_MIN, I32_MAX = -0x8000_0000, 0x7FFF_FFFF
 #: position/velocity/following-error units on the bus: 1 unit = 1 µrad (int32: ±2147 rad)
 UNITS_PER_RAD = 1_000_000
+#: the axes' default motion limits, which the MN's set-point generator keeps within: profile
+#: acceleration/deceleration (0x6083/0x6084, rad/s²) and the arm speed limit, 3000 rpm through
+#: the 10:1 gearbox (rad/s)
+PROFILE_ACCELERATION_RAD_S2 = 200.0
+MOTOR_RPM, GEAR_RATIO = 3000.0, 10.0
+ARM_SPEED_LIMIT_RAD_S = MOTOR_RPM * 2.0 * math.pi / 60.0 / GEAR_RATIO
 
 
 def to_units(rad: float) -> int:

@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol
 
-from appliances.cn_drive.process_data import UNITS_PER_RAD, to_units
+from appliances.cn_drive.process_data import from_units, to_units
 from appliances.common.geometry import BALL_RADIUS_MM, TABLE_X_MM, TABLE_Y_MM
 from appliances.common.modbus_map import BlobStatus
 from appliances.mn_panel.calibration import PixelToTable
@@ -306,7 +306,7 @@ class PanelLoop:
                 v[tgt_k] = to_units(setpoint[i])
             else:
                 # no set positions followed: they wait where the axis is, to start there
-                self.motion.hold_axis(i, v[pos_k] / UNITS_PER_RAD)
+                self.motion.hold_axis(i, from_units(v[pos_k]))
                 if ax.ready and not cyclic:
                     if good is None:
                         if self._hold[i] is None:

@@ -53,8 +53,9 @@ more near a wall (12 µs a cycle in all, docs/BENCHMARKS.md, "Cyclic synchronous
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
+from appliances.cn_drive.process_data import ARM_SPEED_LIMIT_RAD_S, PROFILE_ACCELERATION_RAD_S2
 from appliances.common.braking import braking_speed, chase_speed, limited_speed
 from appliances.mn_panel.kinematics import Kinematics
 
@@ -65,9 +66,9 @@ class MotionParams:
 
     #: the set positions' acceleration: the drive's profile acceleration (0x6083, 200 rad/s²),
     #: below its torque limit so its position loop keeps headroom
-    a_max: float = 200.0
+    a_max: float = PROFILE_ACCELERATION_RAD_S2
     #: the arm speed limit (3000 rpm through 10:1)
-    v_max: float = 31.4
+    v_max: float = ARM_SPEED_LIMIT_RAD_S
     #: r of the tracking index λ = r·T² (1/s²): α = 0.13, β = 0.009 for samples 1 ms apart
     maneuver: float = 10_000.0
     #: a sample this far from the filter's prediction restarts it (the estimates scatter ~1 mm)
@@ -91,11 +92,10 @@ class MotionParams:
     diff_s: float = 0.001
 
     def __post_init__(self) -> None:
-        for name in ("a_max", "v_max", "maneuver", "gate_mm", "hold_s", "still_mm_s", "wall_s",
-                     "z", "ball_max_mm_s", "diff_s"):
-            value = getattr(self, name)
+        for f in fields(self):
+            value = getattr(self, f.name)
             if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+                raise ValueError(f"{f.name} must be positive and finite, got {value!r}")
 
 
 def steady_gains(lam: float) -> tuple[float, float]:
