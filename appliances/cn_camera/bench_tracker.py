@@ -21,8 +21,10 @@ below 5 mm/s: the event camera sees nothing then, so a new position is noise); t
 positions to the true ball centre at their stamp (truth interpolated), in px on the sensor and
 in mm on the table, while the ball moves faster than 50 mm/s; the error of the position held
 while the ball is still (the last one stamped before each truth sample, after the mask's
-learning); and the tracker's share of the latency, the age of each position's stamp at the end
-of the batch that gave it (the CN sends it from then on).
+learning); the positions more than FAR_PX off at any speed after the mask's learning (the
+outliers a robot would jump to: each is a tracker failure, not scatter); and the tracker's share
+of the latency, the age of each position's stamp at the end of the batch that gave it (the CN
+sends it from then on).
 """
 from __future__ import annotations
 
@@ -54,6 +56,8 @@ MOVING_MM_S = 50.0
 FORMER_CENTROID_PX, FRESH_CENTROID_PX = 12, 16
 #: the still-ball error is scored after the hot-pixel mask's learning (and the path's start)
 STILL_FROM_S = 3.0
+#: a position this far from the ball's centre (px; ~16 mm, most of a ball radius) is an outlier
+FAR_PX = 5.0
 
 
 def _q(a: np.ndarray, qs=(50, 95, 100)) -> list[float | None]:
@@ -97,7 +101,9 @@ def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, g
     still = sp < STILL_MM_S
     moving = sp > MOVING_MM_S
     still_s = float(np.count_nonzero(speed < STILL_MM_S)) * float(np.median(np.diff(tt))) / 1e6
-    err_px = np.hypot(px - u, py - v)[moving]
+    off_px = np.hypot(px - u, py - v)
+    err_px = off_px[moving]
+    far = int(np.count_nonzero((off_px > FAR_PX) & (p["t"] >= tt[0] + STILL_FROM_S * 1e6)))
     err_mm = np.hypot(mx - bx, my - by)[moving]
     # the position held while the ball is still: the last one stamped before each sample
     rest = (speed < STILL_MM_S) & (tt >= tt[0] + STILL_FROM_S * 1e6)
@@ -115,6 +121,7 @@ def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, g
             "error_px_moving": {"p50": e50, "p95": e95, "max": emax},
             "error_mm_moving": {"p50": m50, "p95": m95, "max": mmax},
             "error_mm_still_held": {"p50": h50, "p95": h95, "n": int(ok.sum())},
+            "positions_far_off": far,
             "stamp_age_ms_moving": {"p50": a50, "p99": a99, "max": amax},
             "hot_pixels": None if hot is None else hot.hot_pixels}
 
@@ -157,7 +164,7 @@ def command(recording: str, preset: str, as_json: bool) -> None:
     f = (lambda v, fmt="{:.1f}": fmt.format(v) if v is not None else "-")
     click.echo(f"  {'variant':11s} {'LDSI out':>9s} {'positions':>9s} {'pos/s still':>11s} "
                f"{'moving px p50/p95':>17s} {'mm p50/p95':>11s} {'still mm p50/p95':>16s} "
-               f"{'stamp age ms p50/p99':>20s}")
+               f"{'stamp age ms p50/p99':>20s} {f'> {FAR_PX:g} px off':>10s}")
     for name, r in rows.items():
         e, m, h, a = (r["error_px_moving"], r["error_mm_moving"], r["error_mm_still_held"],
                       r["stamp_age_ms_moving"])
@@ -166,6 +173,7 @@ def command(recording: str, preset: str, as_json: bool) -> None:
                    f"{f(e['p50'], '{:.2f}') + ' / ' + f(e['p95'], '{:.2f}'):>17s} "
                    f"{f(m['p50']) + ' / ' + f(m['p95']):>11s} "
                    f"{f(h['p50']) + ' / ' + f(h['p95']):>16s} "
-                   f"{f(a['p50'], '{:.2f}') + ' / ' + f(a['p99'], '{:.2f}'):>20s}")
+                   f"{f(a['p50'], '{:.2f}') + ' / ' + f(a['p99'], '{:.2f}'):>20s} "
+                   f"{r['positions_far_off']:10d}")
     if rows["fresh + fit"]["hot_pixels"] is not None:
         click.echo(f"  hot pixels masked: {rows['fresh + fit']['hot_pixels']}")

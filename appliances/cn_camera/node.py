@@ -127,7 +127,7 @@ class CameraApp:
         self.values = od.values  # the process image: the TPDO plan reads it directly
         self.clock_ns = clock_ns
         self.ldsi = Ldsi(P.ldsi_params(od), width, height)
-        self.tracker = Tracker(params=P.tracker_params(od), width=width, height=height)
+        self.tracker = Tracker(params=P.tracker_params(od))
         self.hot = HotPixelMask(width, height, int(self.values[(P.HOT_LEARN_INDEX, 0)]),
                                 int(self.values[(P.HOT_MIN_HZ_INDEX, 0)]))
         self.counters = AppCounters()
@@ -458,7 +458,7 @@ def warm_up() -> None:
                                raw_min_neighbours=1)
         for batch in (ev, frozen, filt.process(frozen)):
             for raw, quiet in raws:  # the mask passes zenoh's read-only batches through
-                t = Tracker(params=params, width=8, height=8)
+                t = Tracker(params=params)
                 t.positions(batch, raw)  # an estimate: the slowing ball's ring listens
                 t.positions(batch[:0], quiet)  # LDSI quiet: the slowing ball's estimate
     # the hot-pixel mask's two kernels, learning then masking: the masking kernel runs only

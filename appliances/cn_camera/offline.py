@@ -174,8 +174,8 @@ def track_recording(src: str | Path, params: LdsiParams, tracker_params, *,
     warm_up()
     ldsi = Ldsi(params, w, h)
     hot = HotPixelMask(w, h, hot_learn_ms, hot_min_hz)
-    tracker = Tracker(params=tracker_params, width=w, height=h)
-    raw_tracker = Tracker(params=tracker_params, width=w, height=h)
+    tracker = Tracker(params=tracker_params)
+    raw_tracker = Tracker(params=tracker_params)
     pos, pos_raw, ends = [], [], []
     filter_s, seen, t_first, t_last = 0.0, 0, None, None
     for ev, advance in reader.chunks():

@@ -36,16 +36,17 @@ tracker has):
   fitted to the cluster, the edge events of the ball: a moving disc fires on its rim, and one
   arc of it (the other side of the ball slower than the filter lets through, or at the sensor's
   border) puts a centroid up to a radius off, where the fitted centre is not;
-- border: one flat arc fits a circle on either side of it alike; when the rim opposite the
-  arc would lie on the sensor's outer ring (no LDSI unit there) or beyond, that side explains
-  why it never fires and wins (the table's walls lie at the sensor's edge, where the ball stops);
-- still ball: the fit runs from two seeds, the cluster's mean and the previous estimate (when
-  near, however old: a ball does not jump), and the prior-seeded fit wins unless the other
-  fits clearly better (PRIOR_RES_FACTOR, PRIOR_RES_SLACK): the last events before the ball
-  stops, and the first of a ball that creeps off again, are often one short arc of a few
-  events, which a circle fits on either side about as well; seeded from where the trajectory
-  brought the ball the fit finds the centre on the right side of the arc, and that estimate is
-  held (a still ball makes no events, so no later window replaces it);
+- still and slow ball: the fit runs from two seeds, the cluster's mean and the previous
+  estimate (when near, however old: a ball does not jump), and the prior-seeded fit wins
+  unless the other fits clearly better (PRIOR_RES_FACTOR, PRIOR_RES_SLACK): the last events
+  before the ball stops, and the first of a ball that creeps off again, are often one short
+  arc or a chord of two or three events, which a circle fits on either side (a chord: on its
+  perpendicular, either way) with a residual below the events' own scatter; seeded from where
+  the trajectory brought the ball the fit finds the centre on the right side, and that estimate
+  is held (a still ball makes no events, so no later window replaces it). The side is never
+  taken from the sensor's border: a rule that took the side whose far rim would lie on the
+  outer ring put the slow ball's leading rim a diameter ahead, even past the sensor's edge
+  (docs/bench_ldsi.md, "The chord and the border");
 - speed limit: an estimate farther from the previous one than a ball at `max_speed_px_s` can
   roll in the time between them (plus STEP_SLACK_PX) is not taken: the last one stands. A ball
   that bounces off a wall as it stops leaves its last few events on one arc, with the recency
@@ -185,13 +186,14 @@ def _track(ev, bt, bx, by, fill, radius, min_nb, centroid, out):
 EVAL_US = 1000
 #: the fit seeded from the previous estimate wins unless the mean-seeded one's weighted mean
 #: squared residual (px²) is below (its own − PRIOR_RES_SLACK) / PRIOR_RES_FACTOR; with one short
-#: arc both are small and their order is noise (eplcell bench tracker on recordings of the cell)
-PRIOR_RES_FACTOR, PRIOR_RES_SLACK = 2.0, 0.25
+#: arc both are small and their order is noise. The slack is the rim events' own scatter (LDSI
+#: passes a rim's events up to a pixel either side of it): a chord of two events fits a circle
+#: on its perpendicular exactly (0 px²) and the true one at ~1 px² (eplcell bench tracker on
+#: recordings of the cell; docs/bench_ldsi.md, "The chord and the border")
+PRIOR_RES_FACTOR, PRIOR_RES_SLACK = 2.0, 1.0
 #: fixed-point iterations of the circle fit (from a seed near one arc it needs 5-8)
 FIT_ITERATIONS = 8
 _NO_PRIOR = -(1 << 62)
-#: px of slack in telling a rim on the sensor's outer ring (_rim_unseen)
-RIM_MARGIN = 1.5
 #: px an estimate may move beyond what the speed limit allows (the fit's own scatter)
 STEP_SLACK_PX = 1.5
 #: the slowing ball: unfiltered events within this Chebyshev distance of the last estimate feed
@@ -232,19 +234,8 @@ _F_CX, _F_CY = range(2)
 
 
 @numba.njit(cache=True)
-def _rim_unseen(bx, by, cx, cy, width, height):
-    """Whether the rim opposite the events (centre (bx, by), events' mean (cx, cy)) lies on the
-    sensor's outer ring or beyond it, where no event can come from (RIM_MARGIN px of slack for
-    a mean that sits inside the arc and a centre a pixel off)."""
-    ox = 2 * bx - cx
-    oy = 2 * by - cy
-    lo = 1.0 + RIM_MARGIN
-    return ox < lo or oy < lo or ox > width - 1.0 - lo or oy > height - 1.0 - lo
-
-
-@numba.njit(cache=True)
 def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, recency,
-                    r_px, max_speed, width, height, st, fs, out, n_out):
+                    r_px, max_speed, st, fs, out, n_out):
     """One estimate from the ring (oldest at head − count, newest at head − 1); returns n_out.
     st[0]: stamp of the last estimate (or _NO_PRIOR); fs: see _F_*."""
     size = rt.shape[0]
@@ -303,17 +294,11 @@ def _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster, max_age, r
     if r_px > 0.0 and nc >= 3:
         # seeds: the weighted mean, and the previous estimate when it is near, which wins
         # unless the other fits clearly better (a mirrored solution curves the other way)
-        bx, by, best_r = _fit_circle(rx, ry, cl, wt, nc, sw, cx, cy, r_px)
+        bx, by, res_mean = _fit_circle(rx, ry, cl, wt, nc, sw, cx, cy, r_px)
         if prior and abs(fs[_F_CX] - cx) <= cluster and abs(fs[_F_CY] - cy) <= cluster:
             px, py, res = _fit_circle(rx, ry, cl, wt, nc, sw, fs[_F_CX], fs[_F_CY], r_px)
-            if res < PRIOR_RES_FACTOR * best_r + PRIOR_RES_SLACK:
-                bx, by, best_r = px, py, res
-        # one flat arc fits a circle on either side alike; if the other side's rim would lie on
-        # the sensor's border ring (no LDSI unit: it cannot fire), that side explains the arc
-        if not _rim_unseen(bx, by, cx, cy, width, height):
-            mx, my, res = _fit_circle(rx, ry, cl, wt, nc, sw, 2 * cx - bx, 2 * cy - by, r_px)
-            if res <= 2.0 * best_r + 0.25 and _rim_unseen(mx, my, cx, cy, width, height):
-                bx, by, best_r = mx, my, res
+            if res < PRIOR_RES_FACTOR * res_mean + PRIOR_RES_SLACK:
+                bx, by = px, py
         if abs(bx - cx) <= cluster and abs(by - cy) <= cluster:  # else: not a disc, keep the mean
             cx, cy = bx, by
     if reach >= 0.0 and np.hypot(cx - fs[_F_CX], cy - fs[_F_CY]) > reach:
@@ -342,7 +327,7 @@ def _ring_push(rt, rx, ry, head, count, e):
 
 @numba.njit(cache=True)
 def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recency, r_px,
-                 max_speed, width, height, out):
+                 max_speed, out):
     """Fresh mode over one batch: the ring takes every event; an estimate after the batch's
     last event and whenever EVAL_US of event time passed since the last one.
     st: [ring head, ring count, time of the last evaluation, stamp of the last estimate];
@@ -358,8 +343,7 @@ def _track_fresh(ev, rt, rx, ry, st, fs, radius, min_nb, cluster, max_age, recen
         if i == n - 1 or t - st[2] >= EVAL_US:
             st[2] = t
             n_out = _fresh_estimate(rt, rx, ry, head, count, radius, min_nb, cluster,
-                                    max_age, recency, r_px, max_speed, width, height, prior, fs,
-                                    out, n_out)
+                                    max_age, recency, r_px, max_speed, prior, fs, out, n_out)
     st[0] = head
     st[1] = count
     return n_out
@@ -387,15 +371,13 @@ class Tracker:
     """Stateful tracker: feed it filtered batches, get the latest ball position."""
 
     def __init__(self, window: int = 20, radius: int = 3, min_neighbours: int = 0,
-                 centroid: int = 0, *, params: TrackerParams | None = None, width: int = 128,
-                 height: int = 128) -> None:
+                 centroid: int = 0, *, params: TrackerParams | None = None) -> None:
         """By its arguments, the paper's tracker (its windows, no gate, the winner's address);
         the camera node builds it from its dictionary (``params``), whose defaults add the gate
         and the centroid (and Tracker_Mode_U8 = 1 the fresh mode)."""
         self._params = params or TrackerParams(window=window, radius=radius,
                                                min_neighbours=min_neighbours, centroid=centroid,
                                                mode=0)
-        self.width, self.height = int(width), int(height)  # the sensor (fresh mode's fit)
         self._alloc()
 
     def _alloc(self) -> None:
@@ -410,7 +392,7 @@ class Tracker:
         self._anchor: tuple[int, float, float] | None = None  # the last estimate from LDSI
         p = self._params
         #: fresh mode: the slowing ball's tracker
-        self._raw = (Tracker(params=_raw_params(p), width=self.width, height=self.height)
+        self._raw = (Tracker(params=_raw_params(p))
                      if p.mode == 1 and p.raw_min_neighbours else None)
 
     @property
@@ -492,8 +474,7 @@ class Tracker:
             cluster = max(p.centroid, math.ceil(2 * r_px) + 3) if r_px > 0 else p.centroid
             n = _track_fresh(ev, self._bt, self._bx, self._by, self._st, self._fs, p.radius,
                              p.min_neighbours, cluster, p.max_age_us, float(p.recency_us),
-                             r_px, p.max_speed_px_s / 1e6,  # px/s -> px/µs
-                             float(self.width), float(self.height), out)
+                             r_px, p.max_speed_px_s / 1e6, out)  # px/s -> px/µs
             return out[:n]
         out = np.empty((self._fill + ev.shape[0]) // p.window, dtype=POSITION_DTYPE)
         self._fill, n = _track(ev, self._bt, self._bx, self._by, self._fill,

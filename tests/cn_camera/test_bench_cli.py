@@ -25,6 +25,9 @@ def test_bench_tracker_on_an_offline_recording(tmp_path):
     assert fit["positions"] > paper["positions"]  # one per batch, not one per 20 events
     assert fit["error_mm_moving"]["p50"] < paper["error_mm_moving"]["p50"]
     assert fit["stamp_age_ms_moving"]["p99"] <= 1.0  # within the batch that gave it
+    # the paper's winner lies on the ball's rim, ~6 px from its centre: most of its positions
+    # are outliers by the 5-px count, the fit's almost none
+    assert fit["positions_far_off"] < 0.1 * paper["positions_far_off"]
     bad = tmp_path / "bad.npz"
     np.savez(bad, nothing=np.zeros(3))
     r = CliRunner().invoke(cli, ["bench", "tracker", str(bad)])

@@ -209,11 +209,42 @@ def test_the_previous_estimate_seeds_the_fit_however_old_it_is():
     assert np.hypot(alone["cx"][0] - 9.0, alone["cy"][0] - 23.0) > 6.0
 
 
+def test_a_chord_of_a_slow_ball_is_fitted_on_the_side_the_ball_came_from():
+    # a recorded case (the cell at high speed, 21.8 s): the ball rolls at 21 mm/s near the
+    # right wall, last seen whole at (113.5, 103.5) 76 ms before; the window then holds four
+    # events of its trailing rim, the newest two a horizontal pair 2 px apart. A circle through
+    # the pair fits exactly with its centre on their perpendicular (6 px below), the true one
+    # at ~1 px² (the rim events' own scatter): the previous estimate's side must win
+    whole = rim(113.5, 103.5, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
+    chord = ev([(107, 103), (107, 104), (106, 103), (108, 103)], t0=64_000)
+    chord["t"] = [64_000, 68_600, 76_600, 76_600]
+    t = fresh()
+    t.positions(whole)
+    pos = t.positions(chord)
+    assert len(pos) == 1
+    assert np.hypot(pos["cx"][0] - 113.6, pos["cy"][0] - 103.2) < 1.5  # 9 px off before
+
+
+def test_the_side_of_an_arc_is_not_taken_from_the_sensors_border():
+    # a recorded case (an offline recording at low speed, 3.49 s): a ball creeping at ~5 mm/s,
+    # 10 px from the sensor's right edge, last estimated at (115.6, 102.5) 0.4 s before; both
+    # its rims fire, the newest three events on the right one. The right rim's mirror circle
+    # (centre at x = 128, off the sensor) has its far rim beyond the border, where nothing
+    # fires; a border rule that took that side put the ball a diameter ahead, where it never was
+    arc = ev([(109, 104), (109, 103), (122, 103), (122, 104), (121, 103), (123, 103)], t0=0)
+    arc["t"] = np.array([0, 3_250, 19_490, 27_760, 29_540, 29_540]) + 400_000
+    t = fresh()
+    t.positions(rim(115.6, 102.5, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20))
+    pos = t.positions(arc)
+    assert len(pos) >= 1
+    assert np.all(np.hypot(pos["cx"] - 115.8, pos["cy"] - 103.1) < 1.5)  # 12 px off before
+
+
 def test_an_arc_that_curves_the_other_way_does_not_move_the_ball_faster_than_it_rolls():
     whole = rim(118.5, 103.0, 6.25, np.linspace(0, 2 * np.pi, 24, endpoint=False), 0, 20)
-    # 1.5 ms later a quarter rim of a disc 9 px off (the events of a bounce, all the weight on
-    # them): it fits far better than any circle on the near side
-    arc = rim(112.0, 97.0, 6.25, np.radians(np.linspace(0, 90, 16)), 2_000, 20)
+    # 1.5 ms later a third of the rim of a disc 9 px off (the events of a bounce, all the weight
+    # on them): it curves clearly away and fits far better than any circle on the near side
+    arc = rim(112.0, 97.0, 6.25, np.radians(np.linspace(0, 120, 16)), 2_000, 20)
     free = fresh(recency_us=500, max_speed_px_s=0)
     free.positions(whole)
     moved = free.positions(arc)[-1]
