@@ -65,7 +65,11 @@ tracker has):
   once LDSI has given no estimate for RAW_QUIET_US, its estimate is taken if it lies within
   RAW_REACH_PX of the last one (a ball LDSI lost at ~10 px/s rolls out ~0.9 px at the table's
   deceleration): anchored there, the noise of a still ball cannot walk it off
-  (docs/bench_ldsi.md, "The slowing ball").
+  (docs/bench_ldsi.md, "The slowing ball"). Its window is RAW_WINDOW events, equally
+  weighted: a ball that slow moves less than half a pixel in the window's 50 ms, so every
+  event in it is the ball at one place, and the newest few alone scatter by a pixel (the
+  position held when the ball stops is this tracker's; docs/bench_ldsi.md, "What is left of
+  the still error, stop by stop").
 """
 from __future__ import annotations
 
@@ -109,7 +113,7 @@ class TrackerParams:
     max_speed_px_s: int = param(500, 0, 65_535, "fresh mode: an estimate farther from the last "
                                                 "than a ball this fast can roll is not taken "
                                                 "(0: no limit)", "px/s")
-    raw_min_neighbours: int = param(10, 0, 254, "fresh mode: once LDSI passes none of a slowing "
+    raw_min_neighbours: int = param(15, 0, 254, "fresh mode: once LDSI passes none of a slowing "
                                                 "ball's events, estimates from the unfiltered "
                                                 "events near it, this many neighbours for a "
                                                 "winner (0: off)")
@@ -202,6 +206,9 @@ STEP_SLACK_PX = 1.5
 RAW_ROI_PX = 9
 RAW_QUIET_US = 20_000
 RAW_REACH_PX = 1.25
+#: the slowing ball's window (its events equally weighted): twice the LDSI tracker's, about as
+#: many unfiltered events as such a ball gives in 50 ms (~90 per 100 ms within RAW_ROI_PX)
+RAW_WINDOW = 40
 
 
 @numba.njit(cache=True)
@@ -363,8 +370,10 @@ def _ring_take_near(ev, rt, rx, ry, st, ax, ay, roi):
 
 
 def _raw_params(p: TrackerParams) -> TrackerParams:
-    """The slowing ball's tracker: the fresh tracker's parameters with its own gate."""
-    return p.replace(min_neighbours=p.raw_min_neighbours, raw_min_neighbours=0)
+    """The slowing ball's tracker: the fresh tracker's parameters with its own gate, window
+    and equal weights."""
+    return p.replace(min_neighbours=p.raw_min_neighbours, raw_min_neighbours=0,
+                     window=RAW_WINDOW, recency_us=0)
 
 
 class Tracker:

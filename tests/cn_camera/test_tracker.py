@@ -309,6 +309,23 @@ def test_once_ldsi_passes_nothing_the_unfiltered_events_near_the_ball_move_it():
     assert got[-1]["neighbours"][0] >= 10
 
 
+def test_the_newest_few_unfiltered_events_of_a_slow_ball_do_not_decide_where_it_is():
+    # the raw events of a ball at (40.4, 60) scatter about its rim by a pixel; in the last
+    # batch the newest four all lie a pixel outside its leading rim. Weighted by recency those
+    # four would pull the estimate ~1 px ahead; the slowing ball's window weighs its 40 alike
+    def raw(t0):
+        ev_ = _arcs(40.4, 60.0, t0, n=3)
+        if t0 == 69_000:
+            ev_ = np.concatenate([ev_, _spaced([(48, 59), (48, 60), (48, 61), (48, 62)],
+                                               t0 + 200, 10)])
+        return ev_
+
+    got = [p for p in _lose_the_ball(fresh(window=40, max_speed_px_s=0), raw) if len(p)]
+    assert got and got[-1]["t"][0] == 69_230  # the estimate after the four
+    assert got[-1]["cx"][0] == pytest.approx(40.4, abs=0.3)
+    assert got[-1]["cy"][0] == pytest.approx(60.0, abs=0.3)
+
+
 def test_the_unfiltered_events_are_taken_only_near_the_last_estimate_and_when_dense():
     rng = np.random.default_rng(5)
 
