@@ -226,8 +226,8 @@ def test_a_chord_of_a_slow_ball_is_fitted_on_the_side_the_ball_came_from():
 
 
 def test_the_side_of_an_arc_is_not_taken_from_the_sensors_border():
-    # a recorded case (an offline recording at low speed, 3.49 s): a ball creeping at ~5 mm/s,
-    # 10 px from the sensor's right edge, last estimated at (115.6, 102.5) 0.4 s before; both
+    # a recorded case (an offline recording at low speed, 3.49 s): a slow ball (~30 mm/s) 11 px
+    # from the sensor's right edge, last estimated at (115.6, 102.5) 0.4 s before; both
     # its rims fire, the newest three events on the right one. The right rim's mirror circle
     # (centre at x = 128, off the sensor) has its far rim beyond the border, where nothing
     # fires; a border rule that took that side put the ball a diameter ahead, where it never was
