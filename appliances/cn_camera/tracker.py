@@ -107,7 +107,11 @@ class TrackerParams:
                                                        "relative to the newest", "us")
     recency_us: int = param(5_000, 0, 10_000_000, "fresh mode: weight exp(-age/this) per event "
                                                   "(0: equal weights)", "us")
-    ball_radius16: int = param(100, 0, 255, "fresh mode: ball radius on the sensor for the circle "
+    # 102 = 6.375 px: the ring the plant's ball events lie on (LDSI's output and the unfiltered
+    # events alike, 6.38-6.42 px from the true centre, a moving ball; the ball's equator 20 mm
+    # above the table, nearer the camera than its footprint); docs/bench_ldsi.md, "The fit's
+    # radius, measured"
+    ball_radius16: int = param(102, 0, 255, "fresh mode: ball radius on the sensor for the circle "
                                             "fit (0: weighted centroid)", "1/16 px")
     # 500 px/s is 1.55 m/s on the plant's table (3.1 mm/px), above its fastest ball (1.0 m/s)
     max_speed_px_s: int = param(500, 0, 65_535, "fresh mode: an estimate farther from the last "

@@ -38,7 +38,7 @@ from eplcell.progress import progress_bar
               help="px round the winner that count for the position [default: 16 fresh, 0 "
                    "paper].")
 @click.option("--ball-radius", type=click.FloatRange(0, 255 / 16), default=None,
-              help="px; the circle fitted (0: weighted mean) [default: the node's 6.25 px on a "
+              help="px; the circle fitted (0: weighted mean) [default: the node's 6.375 px on a "
                    "128×128 sensor, else 0].")
 @click.option("--hot-learn-ms", type=click.IntRange(0, 60_000), default=2000, show_default=True,
               help="The hot-pixel mask learns this long (0: no mask).")

@@ -120,7 +120,7 @@ def rim(cx: float, cy: float, r: float, angles, t0: int, dt: int = 50) -> np.nda
 
 def test_the_node_defaults_to_the_fresh_tracker_and_the_papers_stays_selectable():
     p = TrackerParams()  # the dictionary's defaults: fresh, since eplcell compare showed it better
-    assert p.mode == 1 and p.ball_radius16 == 100 and p.min_neighbours == 3
+    assert p.mode == 1 and p.ball_radius16 == 102 and p.min_neighbours == 3
     assert p.replace(mode=0).mode == 0  # Tracker_Mode_U8 = 0: the paper's windows
     assert Tracker().params.mode == 0  # by its arguments: the paper's tracker
 
