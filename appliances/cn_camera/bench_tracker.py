@@ -64,19 +64,12 @@ def _q(a: np.ndarray, qs=(50, 95, 100)) -> list[float | None]:
     return [float(x) for x in np.percentile(a, qs)] if len(a) else [None] * len(qs)
 
 
-def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, gate: bool,
-                centroid: bool, fresh: bool = False, fit: bool = False) -> dict:
-    node = TrackerParams()
-    if fresh:
-        params = node.replace(mode=1, ball_radius16=node.ball_radius16 if fit else 0,
-                              min_neighbours=node.min_neighbours if gate else 0,
-                              centroid=FRESH_CENTROID_PX)
-    else:
-        params = node.replace(mode=0, min_neighbours=node.min_neighbours if gate else 0,
-                              centroid=FORMER_CENTROID_PX if centroid else 0)
-    tracker = Tracker(params=params)
+def chain_positions(ev: np.ndarray, preset: str, tracker: Tracker,
+                    hot: HotPixelMask | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """The camera node's chain over a recording in the plant's 1-ms batches: the mask (if any),
+    LDSI, the tracker (given each batch before LDSI too, for the slowing ball). Returns the
+    positions (POSITION_DTYPE), the end of the batch that gave each (µs), LDSI's output count."""
     ldsi = Ldsi(PRESETS[preset], 128, 128)
-    hot = HotPixelMask(128, 128, P.HOT_LEARN_MS, P.HOT_MIN_HZ) if mask else None
     n_out, pos, ends = 0, [], []
     for b in _batches(ev):
         seen = hot(b) if hot is not None else b
@@ -88,6 +81,22 @@ def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, g
             ends.append(np.full(len(p), (int(b["t"][-1]) // BATCH_US + 1) * BATCH_US))
     p = np.concatenate(pos) if pos else np.zeros(0, dtype=POSITION_DTYPE)
     end = np.concatenate(ends) if ends else np.zeros(0, np.int64)
+    return p, end, n_out
+
+
+def run_variant(ev: np.ndarray, truth: np.ndarray, preset: str, *, mask: bool, gate: bool,
+                centroid: bool, fresh: bool = False, fit: bool = False) -> dict:
+    node = TrackerParams()
+    if fresh:
+        params = node.replace(mode=1, ball_radius16=node.ball_radius16 if fit else 0,
+                              min_neighbours=node.min_neighbours if gate else 0,
+                              centroid=FRESH_CENTROID_PX)
+    else:
+        params = node.replace(mode=0, min_neighbours=node.min_neighbours if gate else 0,
+                              centroid=FORMER_CENTROID_PX if centroid else 0)
+    tracker = Tracker(params=params)
+    hot = HotPixelMask(128, 128, P.HOT_LEARN_MS, P.HOT_MIN_HZ) if mask else None
+    p, end, n_out = chain_positions(ev, preset, tracker, hot)
     tt = (truth["t_ns"] // 1000).astype(np.float64)
     speed = np.hypot(truth["ball_vx_mm_s"], truth["ball_vy_mm_s"])
     sp = np.interp(p["t"], tt, speed)

@@ -27,6 +27,7 @@ BENCHES: dict[str, str] = {
     "vision": "epltools.bench.vision",
     "panel": "epltools.bench.panel",
     "motion": "epltools.bench.motion",
+    "rests": "epltools.bench.rests",
     "scale": "epltools.bench.scale",
 }
 

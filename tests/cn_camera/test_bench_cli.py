@@ -45,3 +45,24 @@ def test_bench_ldsi_on_a_recording(tmp_path):
     assert list(row["presets"]) == ["plant low", "plant medium", "plant high"]
     low = row["presets"]["plant low"]
     assert 0 < low["kept"] < 1.5 and low["positions"] > 0 and low["agreement_px"]["p50"] < 3
+
+
+def test_bench_rests_scores_the_position_held_at_each_rest(tmp_path):
+    rec = tmp_path / "rec.npz"
+    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "20", "--path", "loop",
+                                 "--speed", "high", "-o", str(rec)], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["bench", "rests", str(rec), "--json"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    # the loop's first corner stop (seed 0, high): the node's chain holds the ball within 3 mm
+    assert out["rests"] >= 1 and out["held_mm"]["max"] < 3.0
+    short = tmp_path / "short.npz"
+    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "4", "-o", str(short)],
+                           catch_exceptions=False)
+    r = CliRunner().invoke(cli, ["bench", "rests", str(short)])
+    assert r.exit_code == 1 and "no rest of the ball" in r.output
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, nothing=np.zeros(3))
+    r = CliRunner().invoke(cli, ["bench", "rests", str(bad)])
+    assert r.exit_code == 2 and "not an eplcell record file" in r.output
