@@ -64,6 +64,20 @@ def _q(a: np.ndarray, qs=(50, 95, 100)) -> list[float | None]:
     return [float(x) for x in np.percentile(a, qs)] if len(a) else [None] * len(qs)
 
 
+def load_recording(path: str, param_hint: str) -> tuple[np.ndarray, np.ndarray]:
+    """The events and the plant's truth of an `eplcell record` file; a one-line usage error
+    (exit 2) for anything else."""
+    try:
+        d = np.load(path)
+        ev, truth = d["events"], d["truth"]
+    except (OSError, KeyError, ValueError) as exc:
+        raise click.BadParameter(f"{path}: not an eplcell record file with events and truth "
+                                 f"({exc})", param_hint=param_hint) from None
+    if not len(ev) or not len(truth):
+        raise click.BadParameter(f"{path}: no events or no truth", param_hint=param_hint)
+    return ev, truth
+
+
 def chain_positions(ev: np.ndarray, preset: str, tracker: Tracker,
                     hot: HotPixelMask | None) -> tuple[np.ndarray, np.ndarray, int]:
     """The camera node's chain over a recording in the plant's 1-ms batches: the mask (if any),
@@ -151,14 +165,7 @@ VARIANTS = (("paper", False, False, False, False, False),
 def command(recording: str, preset: str, as_json: bool) -> None:
     """The camera node's chain on an `eplcell record` file, each addition to the paper's tracker
     in turn, against the plant's ground truth."""
-    try:
-        d = np.load(recording)
-        ev, truth = d["events"], d["truth"]
-    except (OSError, KeyError, ValueError) as exc:
-        raise click.BadParameter(f"{recording}: not an eplcell record file with events and "
-                                 f"truth ({exc})", param_hint="RECORDING") from None
-    if not len(ev) or not len(truth):
-        raise click.BadParameter(f"{recording}: no events or no truth", param_hint="RECORDING")
+    ev, truth = load_recording(recording, "RECORDING")
     rows = {name: run_variant(ev, truth, preset, mask=m, gate=g, centroid=c, fresh=f, fit=ft)
             for name, m, g, c, f, ft in VARIANTS}
     speed = np.hypot(truth["ball_vx_mm_s"], truth["ball_vy_mm_s"])

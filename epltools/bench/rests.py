@@ -66,16 +66,10 @@ def rest_errors(ev: np.ndarray, truth: np.ndarray, preset: str = "medium") -> np
 @click.option("--json", "as_json", is_flag=True)
 def command(recordings: tuple[str, ...], preset: str, as_json: bool) -> None:
     """The position the camera node's chain holds at each rest of the ball, over recordings."""
-    per = []
-    for rec in recordings:
-        try:
-            d = np.load(rec)
-            ev, truth = d["events"], d["truth"]
-        except (OSError, KeyError, ValueError) as exc:
-            raise click.BadParameter(f"{rec}: not an eplcell record file with events and truth "
-                                     f"({exc})", param_hint="RECORDINGS") from None
-        per.append(rest_errors(ev, truth, preset))
-    r = np.concatenate(per) if per else np.zeros((0, 3))
+    from appliances.cn_camera.bench_tracker import load_recording
+
+    r = np.concatenate([rest_errors(*load_recording(rec, "RECORDINGS"), preset)
+                        for rec in recordings])
     if not len(r):
         raise click.ClickException("no rest of the ball in these recordings")
     err, along = r[:, 0], r[:, 1]

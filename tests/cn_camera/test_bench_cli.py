@@ -12,11 +12,15 @@ from appliances.cn_camera.synthetic import BallScene, generate
 from eplcell.cli import cli
 
 
-def test_bench_tracker_on_an_offline_recording(tmp_path):
-    rec = tmp_path / "rec.npz"
-    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "4", "--path", "loop",
-                                 "--speed", "high", "-o", str(rec)], catch_exceptions=False)
+def _record(path, duration: str):
+    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", duration, "--path", "loop",
+                                 "--speed", "high", "-o", str(path)], catch_exceptions=False)
     assert r.exit_code == 0, r.output
+    return path
+
+
+def test_bench_tracker_on_an_offline_recording(tmp_path):
+    rec = _record(tmp_path / "rec.npz", "4")
     r = CliRunner().invoke(cli, ["bench", "tracker", str(rec), "--json"], catch_exceptions=False)
     assert r.exit_code == 0, r.output
     rows = json.loads(r.output)["variants"]
@@ -48,18 +52,13 @@ def test_bench_ldsi_on_a_recording(tmp_path):
 
 
 def test_bench_rests_scores_the_position_held_at_each_rest(tmp_path):
-    rec = tmp_path / "rec.npz"
-    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "20", "--path", "loop",
-                                 "--speed", "high", "-o", str(rec)], catch_exceptions=False)
-    assert r.exit_code == 0, r.output
+    rec = _record(tmp_path / "rec.npz", "20")
     r = CliRunner().invoke(cli, ["bench", "rests", str(rec), "--json"], catch_exceptions=False)
     assert r.exit_code == 0, r.output
     out = json.loads(r.output)
     # the loop's first corner stop (seed 0, high): the node's chain holds the ball within 3 mm
     assert out["rests"] >= 1 and out["held_mm"]["max"] < 3.0
-    short = tmp_path / "short.npz"
-    r = CliRunner().invoke(cli, ["record", "--offline", "--duration", "4", "-o", str(short)],
-                           catch_exceptions=False)
+    short = _record(tmp_path / "short.npz", "4")
     r = CliRunner().invoke(cli, ["bench", "rests", str(short)])
     assert r.exit_code == 1 and "no rest of the ball" in r.output
     bad = tmp_path / "bad.npz"
